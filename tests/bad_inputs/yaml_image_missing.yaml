@@ -1,0 +1,3 @@
+image: no_such_image.pgm
+resolution: 0.05
+origin: [0.0, 0.0, 0.0]

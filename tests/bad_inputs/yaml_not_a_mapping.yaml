@@ -1,0 +1,2 @@
+- image: x.pgm
+- resolution: 0.05

@@ -1,0 +1,86 @@
+"""Experiment configs: ``configs/<name>.py`` files with a ``get_config()``, and command-line
+overrides of the form ``--config.a.b=value`` (big_vision / Flax-examples style)."""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import sys
+from pathlib import Path
+
+import ml_collections
+
+from wpn_jax.errors import WpnError
+
+CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(WpnError, ValueError):
+    """An unknown config name, an unknown field or a value of the wrong type."""
+
+
+def known_configs(configs_dir: Path = CONFIGS_DIR) -> list[str]:
+    """Names of the experiment configs (files with a get_config)."""
+    return sorted(p.stem for p in configs_dir.glob("*.py")
+                  if not p.stem.startswith("_") and "def get_config" in p.read_text())
+
+
+def load_config(name: str, overrides: list[str] = (),
+                configs_dir: Path = CONFIGS_DIR) -> ml_collections.ConfigDict:
+    """The config ``name`` with ``overrides`` (``"a.b=value"`` strings) applied."""
+    path = configs_dir / f"{name}.py"
+    if name not in known_configs(configs_dir):
+        raise ConfigError(f"unknown config {name!r}; known configs: "
+                          f"{', '.join(known_configs(configs_dir))}")
+    # Configs import their shared parts (configs/_common.py) by plain module name.
+    if str(configs_dir) not in sys.path:
+        sys.path.insert(0, str(configs_dir))
+    spec = importlib.util.spec_from_file_location(f"wpn_jax_configs.{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    config = module.get_config()
+    for item in overrides:
+        apply_override(config, item)
+    return config
+
+
+def _parse_value(text: str, current):
+    if isinstance(current, str):
+        return text
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        raise ConfigError(f"cannot parse {text!r} as a Python literal") from None
+    if isinstance(current, tuple) and isinstance(value, list):
+        value = tuple(value)
+    if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if current is not None and type(value) is not type(current):
+        raise ConfigError(f"expected a {type(current).__name__}, got {text!r}")
+    return value
+
+
+def apply_override(config: ml_collections.ConfigDict, item: str) -> None:
+    """Set one ``a.b=value`` override in place; the field must exist."""
+    key, sep, text = item.partition("=")
+    if not sep:
+        raise ConfigError(f"override {item!r} is not of the form field=value")
+    *parents, leaf = key.split(".")
+    node = config
+    for part in parents:
+        if part not in node or not isinstance(node[part], ml_collections.ConfigDict):
+            raise ConfigError(f"unknown config field {key!r}")
+        node = node[part]
+    if leaf not in node:
+        raise ConfigError(f"unknown config field {key!r}; fields here: {', '.join(node.keys())}")
+    try:
+        node[leaf] = _parse_value(text, node[leaf])
+    except ConfigError as err:
+        raise ConfigError(f"config field {key!r}: {err}") from None
+
+
+def split_config_overrides(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Separate ``--config.x=y`` overrides from the other command-line arguments."""
+    overrides = [a[len("--config."):] for a in argv if a.startswith("--config.")]
+    rest = [a for a in argv if not a.startswith("--config.")]
+    return overrides, rest

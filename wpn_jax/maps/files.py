@@ -1,0 +1,115 @@
+"""Reading and writing map files, with the format chosen by the file's suffix."""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+
+from wpn_jax.errors import MapFormatError
+from wpn_jax.maps import houseexpo, images, movingai, ros
+from wpn_jax.maps.mapfile import Cell, MapFile, check_grid, fully_known, read_bytes
+
+
+def parse_npy(data: bytes, path: str | os.PathLike = "<bytes>") -> MapFile:
+    """A ``.npy`` holding a 2-D bool array or 0/1 numbers."""
+    try:
+        array = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, EOFError, OSError) as e:
+        raise MapFormatError(path, f"not a readable .npy array: {e}") from None
+    if not isinstance(array, np.ndarray) or array.ndim != 2 or array.size == 0:
+        raise MapFormatError(path, f"expected a non-empty 2-D array, got shape "
+                             f"{getattr(array, 'shape', None)}", field="shape")
+    if array.dtype != bool:
+        if array.dtype.kind not in "iuf":
+            raise MapFormatError(path, f"expected bool or 0/1 numbers, got dtype "
+                                 f"{array.dtype}", field="dtype")
+        bad = ~np.isin(array, (0, 1))
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise MapFormatError(path, f"value {array[row, col]} at ({row}, {col}) is not 0 "
+                                 f"or 1", field="values")
+    return fully_known(array.astype(bool))
+
+
+def read_npy(path: str | os.PathLike) -> MapFile:
+    """Read a ``.npy`` map."""
+    return parse_npy(read_bytes(path), path)
+
+
+READERS = {
+    ".map": movingai.read_map,
+    ".yaml": ros.read_ros_yaml,
+    ".yml": ros.read_ros_yaml,
+    ".pgm": images.read_pgm,
+    ".png": images.read_image,
+    ".jpg": images.read_image,
+    ".jpeg": images.read_image,
+    ".json": houseexpo.read_houseexpo,
+    ".npy": read_npy,
+}
+
+
+def _suffix(path) -> str:
+    return os.path.splitext(os.fspath(path))[1].lower()
+
+
+def read(path: str | os.PathLike, **options) -> MapFile:
+    """Any supported map file -> MapFile (occupied, known and the file's metadata).
+
+    ``options`` go to the format's reader: ``threshold`` (a number, or an
+    (occupied, free) pair of occupancy probabilities) for .pgm/.png/.jpg/.yaml;
+    ``resolution`` (metres per cell) and ``px_per_m`` for HouseExpo .json.
+    """
+    suffix = _suffix(path)
+    if suffix == ".scen":
+        raise MapFormatError(path, "a scenario list, not a map: use load_scen", field="suffix")
+    if suffix not in READERS:
+        raise MapFormatError(path, f"unknown map format {suffix!r}; supported: "
+                             f"{', '.join(sorted(READERS))}", field="suffix")
+    return READERS[suffix](path, **options)
+
+
+def load(path: str | os.PathLike, *, unknown_as_obstacle: bool = True,
+         **options) -> np.ndarray:
+    """A map file as a bool grid (H, W), True = obstacle; see :func:`read` for options.
+
+    Unknown cells (ROS / SLAM gray) block unless ``unknown_as_obstacle=False``; use
+    :func:`load_with_known` to keep them apart.
+    """
+    return read(path, **options).obstacles(unknown_as_obstacle)
+
+
+def load_with_known(path: str | os.PathLike, **options) -> tuple[np.ndarray, np.ndarray]:
+    """(grid, known): grid True = known obstacle, known False = unknown cell."""
+    mapfile = read(path, **options)
+    return mapfile.occupied, mapfile.known
+
+
+def load_image_with_endpoints(path: str | os.PathLike, **options
+                              ) -> tuple[np.ndarray, Cell | None, Cell | None]:
+    """(grid, start, goal) of an image with PathBench markers (red start, green goal).
+
+    start / goal are the (row, col) blob cells nearest each blob's centroid, or None;
+    the marker cells are free.
+    """
+    mapfile = read(path, **options)
+    return mapfile.obstacles(), mapfile.start, mapfile.goal
+
+
+def save(path: str | os.PathLike, grid) -> None:
+    """Write a bool grid as .map (Moving AI text), .npy, .png or .pgm; load reads it back."""
+    grid = check_grid(grid)
+    suffix = _suffix(path)
+    if suffix == ".map":
+        with open(path, "wb") as f:
+            f.write(movingai.format_map(grid))
+    elif suffix == ".npy":
+        np.save(path, grid, allow_pickle=False)
+    elif suffix == ".png":
+        images.write_png(path, grid)
+    elif suffix == ".pgm":
+        images.write_pgm(path, grid)
+    else:
+        raise ValueError(f"cannot save a map as {suffix!r}: use .map, .npy, .png or .pgm")
