@@ -1,0 +1,121 @@
+"""Ray-cast features against a plain NumPy loop written from the definition."""
+
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wpn_jax import features, maps
+
+# The 8 directions written out again here (clockwise from north), not imported.
+DIRECTIONS = [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)]
+
+
+def numpy_features(grid, agent, goal, known=None, ray_cap=50.0, dist_cap=100.0):
+    """The definition of DESIGN.md, one cell at a time, in float32 like the features
+    (normalising as a product with the float32 reciprocal, as the module documents)."""
+    h, w = grid.shape
+    out = np.zeros(12, np.float32)
+    for i, (dr, dc) in enumerate(DIRECTIONS):
+        step = np.float32(math.sqrt(2.0)) if dr and dc else np.float32(1.0)
+        k = 1
+        while True:
+            r, c = agent[0] + k * dr, agent[1] + k * dc
+            if not (0 <= r < h and 0 <= c < w) or grid[r, c] or (
+                    known is not None and not known[r, c]):
+                break
+            k += 1
+        out[i] = np.minimum(np.float32(k) * step, np.float32(ray_cap)) * np.float32(1 / ray_cap)
+    d = np.array([goal[0] - agent[0], goal[1] - agent[1]], np.float32)
+    dist = np.sqrt(d[0] * d[0] + d[1] * d[1])
+    out[8:10] = d / dist if dist > 0 else 0.0
+    out[10] = np.arctan2(d[0], d[1])
+    out[11] = np.minimum(dist, np.float32(dist_cap)) * np.float32(1 / dist_cap)
+    return out
+
+
+def _cells(grid, rng, n):
+    free = np.argwhere(~grid)
+    return free[rng.integers(len(free), size=n)]
+
+
+def _assert_matches(got, want):
+    got, want = np.asarray(got), np.asarray(want)
+    # Rays and distance: bit-exact. Direction and angle: XLA's vectorised float32 division
+    # and its atan2 are a few ulp from NumPy's correctly rounded results, not equal.
+    exact = [*range(8), 11]
+    np.testing.assert_array_equal(got[..., exact], want[..., exact])
+    np.testing.assert_allclose(got[..., 8:11], want[..., 8:11], rtol=4e-7, atol=1e-7)
+
+
+batched = jax.jit(jax.vmap(features.compute))
+
+
+# Every kind and every size, each compiled once (compiling is what these tests spend).
+@pytest.mark.parametrize("kind, shape", [
+    ("uniform", (8, 8)), ("house", (8, 8)), ("block", (16, 16)), ("house", (28, 28)),
+    ("uniform", (64, 64)), ("block", (64, 64)), ("house", (64, 64)), ("block", (20, 48)),
+    ("house", (100, 90)),
+])
+def test_equal_to_the_numpy_loop_on_generated_maps(kind, shape):
+    batch = maps.generate(jax.random.key(shape[0] + shape[1]), kind, *shape, 6)
+    rng = np.random.default_rng(0)
+    grids = np.asarray(batch.grid)
+    agents = np.stack([_cells(g, rng, 1)[0] for g in grids])
+    goals = np.stack([_cells(g, rng, 1)[0] for g in grids])
+    got = batched(grids, agents, goals)
+    want = np.stack([numpy_features(g, a, b) for g, a, b in zip(grids, agents, goals, strict=True)])
+    _assert_matches(got, want)
+
+
+def test_rays_stop_at_unknown_cells_on_partial_maps():
+    rng = np.random.default_rng(1)
+    grids = rng.random((8, 32, 32)) < 0.15
+    known = rng.random((8, 32, 32)) < 0.7
+    agents = np.stack([_cells(g, rng, 1)[0] for g in grids])
+    goals = np.stack([_cells(g, rng, 1)[0] for g in grids])
+    got = jax.vmap(features.compute)(grids, agents, goals, known)
+    want = np.stack([numpy_features(g, a, b, k)
+                     for g, a, b, k in zip(grids, agents, goals, known, strict=True)])
+    _assert_matches(got, want)
+
+
+def test_hand_made_corridor():
+    grid = np.ones((5, 7), bool)
+    grid[2, 1:6] = False  # a corridor of 5 free cells in row 2
+    f = np.asarray(features.compute(grid, (2, 1), (2, 5), ray_cap=10.0, dist_cap=8.0))
+    # E: cells (2,2)..(2,5) free, (2,6) blocked: k = 5. W: (2,0) blocked: k = 1.
+    np.testing.assert_allclose(f[:8], [0.1, math.sqrt(2) / 10, 0.5, math.sqrt(2) / 10, 0.1,
+                                       math.sqrt(2) / 10, 0.1, math.sqrt(2) / 10], rtol=1e-6)
+    np.testing.assert_allclose(f[8:], [0.0, 1.0, 0.0, 0.5], atol=1e-7)
+    # Unknown cell (2, 3) cuts the east ray to k = 2.
+    known = np.ones_like(grid)
+    known[2, 3] = False
+    assert features.compute(grid, (2, 1), (2, 5), known, ray_cap=10.0)[2] == pytest.approx(0.2)
+
+
+def test_long_rays_cap_at_one_and_zero_direction_at_the_goal():
+    grid = np.zeros((200, 200), bool)
+    f = np.asarray(features.compute(grid, (100, 100), (100, 100)))
+    np.testing.assert_array_equal(f[:8], np.ones(8, np.float32))
+    np.testing.assert_array_equal(f[8:], np.zeros(4, np.float32))
+    far = np.asarray(features.compute(grid, (0, 0), (199, 199)))
+    assert far[11] == 1.0 and far[10] == pytest.approx(math.pi / 4)
+
+
+def test_feature_names_follow_the_action_table():
+    assert features.FEATURE_NAMES[:3] == ("ray_N", "ray_NE", "ray_E")
+    assert len(features.FEATURE_NAMES) == features.NUM_FEATURES == 12
+
+
+def test_compiles_once_per_shape():
+    traced = chex.assert_max_traces(features.compute, n=1)
+    fn = jax.jit(jax.vmap(traced))
+    grids = jnp.zeros((3, 16, 16), bool)
+    for offset in range(4):
+        cells = jnp.full((3, 2), offset, jnp.int32)
+        fn(grids.at[:, offset, 5].set(True), cells, cells + 3).block_until_ready()
+    chex.clear_trace_counter()
