@@ -438,3 +438,20 @@ def test_agrees_with_pyastar2d_on_its_model():
             if theirs is not None:
                 assert ours.length == len(theirs) - 1
                 _assert_legal(grid, ours.path, start, goal, ours.length, 1.0, True)
+
+
+@pytest.mark.parametrize("grid, fragment", [
+    (np.array([[0.0, np.nan], [0.0, 0.0]]), r"only 0 / 1, got nan at \(0, 1\)"),
+    (np.array([[0.0, 0.5], [0.0, 0.0]]), r"got 0.5 at \(0, 1\)"),
+    (np.zeros((0, 0)), "non-empty"),
+    (np.zeros((2, 2, 2, 2)), "non-empty"),
+])
+def test_grids_that_are_not_occupancy_maps_are_clear_errors(grid, fragment):
+    with pytest.raises(PlanningInputError, match=fragment):
+        astar.plan(grid, (0, 0), (1, 0))
+
+
+def test_one_cell_and_0_1_integer_grids():
+    assert astar.plan(np.zeros((1, 1), bool), (0, 0), (0, 0)).length == 0.0
+    result = astar.plan(np.array([[0, 1], [0, 0]]), (0, 0), (1, 1))
+    assert result.success and result.length == 2.0

@@ -331,6 +331,15 @@ def _check_grid(grid, ndim: int) -> np.ndarray:
     if arr.ndim != ndim or 0 in arr.shape[-2:]:
         want = "(H, W)" if ndim == 2 else "(N, H, W) or (H, W)"
         raise PlanningInputError(f"grid must be a non-empty {want} array, got shape {arr.shape}")
+    if arr.dtype != np.bool_:
+        # A float or int grid is an occupancy map only if it holds 0 / 1: NaN or 0.5 would
+        # otherwise turn into obstacles silently.
+        values = np.asarray(arr, dtype=np.float64)
+        bad = ~((values == 0) | (values == 1))
+        if bad.any():
+            cell = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise PlanningInputError(f"grid must be bool or hold only 0 / 1, got "
+                                     f"{float(values[cell])} at {cell}")
     return np.ascontiguousarray(arr, dtype=np.bool_)
 
 
