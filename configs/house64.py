@@ -1,5 +1,7 @@
-"""house64: the paper's setting trained on 64x64 house maps only.
+"""house64: the paper's setting trained on 10,000 64x64 house maps only.
 
+Make its dataset (train.py makes it when absent):
+    python -m wpn_jax.data --config house64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config house64 --suite generalized
 Expected (A*, 64x64 uniform + house): success = the share of connected pairs, about
@@ -7,7 +9,7 @@ Expected (A*, 64x64 uniform + house): success = the share of connected pairs, ab
 """
 
 import ml_collections
-from _common import eval_config
+from _common import data_config, eval_config
 
 
 def get_config() -> ml_collections.ConfigDict:
@@ -15,5 +17,6 @@ def get_config() -> ml_collections.ConfigDict:
     c.name = "house64"
     c.seed = 0
     c.maps = ml_collections.ConfigDict({"kinds": ("house",), "height": 64, "width": 64})
+    c.data = data_config({"house": 10_000})
     c.eval = eval_config()
     return c

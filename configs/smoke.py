@@ -1,10 +1,11 @@
 """smoke: a tiny config for tests; seconds end to end.
 
     python eval.py --config smoke
+    python -m wpn_jax.data --config smoke     # 36 16x16 maps, 2 pairs each, 6 shards
 """
 
 import ml_collections
-from _common import eval_config
+from _common import data_config, eval_config
 
 
 def get_config() -> ml_collections.ConfigDict:
@@ -12,6 +13,8 @@ def get_config() -> ml_collections.ConfigDict:
     c.name = "smoke"
     c.seed = 0
     c.maps = ml_collections.ConfigDict({"kinds": ("house",), "height": 16, "width": 16})
+    c.data = data_config({"uniform": 12, "block": 12, "house": 12}, size=16,
+                         pairs_per_map=2, shard_size=8, val_fraction=0.25)
     c.eval = eval_config()
     c.eval.sizes = (8, 16)
     c.eval.maps_per_size = (20, 20)

@@ -275,10 +275,10 @@ def test_each_generator_compiles_once_per_shape(kind):
         grids = gen.generate_grids(jax.random.fold_in(KEY, i), traced_once, fresh, 4)
         assert grids.shape == (4, 8, 12)
     batch(kind, 16, 16)
-    compiled = gen.generate_grids._cache_size(), gen.add_queries._cache_size()
+    compiled = gen._generate_grids._cache_size(), gen._add_queries._cache_size()
     for i in range(3):
         gen.generate(jax.random.fold_in(KEY, 10 + i), kind, 16, 16, NUM_MAPS)
-    assert (gen.generate_grids._cache_size(), gen.add_queries._cache_size()) == compiled
+    assert (gen._generate_grids._cache_size(), gen._add_queries._cache_size()) == compiled
 
 
 @pytest.mark.parametrize("kind", gen.KINDS)
@@ -305,3 +305,12 @@ def test_unknown_kind_lists_the_known_ones():
 def test_bad_sizes_and_counts_name_the_value(args, named):
     with pytest.raises(ValueError, match=named):
         gen.generate(KEY, "uniform", *args)
+
+
+def test_query_step_compiles_once_however_its_chunk_size_is_passed():
+    grids = gen.generate(KEY, "uniform", 12, 10, 5).grid
+    before = gen._add_queries._cache_size()
+    gen.add_queries(KEY, grids)
+    gen.add_queries(KEY, grids, 256)
+    gen.add_queries(KEY, grids, chunk_size=256)
+    assert gen._add_queries._cache_size() == before  # generate() compiled it already

@@ -249,12 +249,23 @@ def make_batch(key, map_fn, params, num_maps: int, chunk_size: int = 256) -> Map
     return make_queries(key, grids, chunk_size)
 
 
-generate_grids = jax.jit(make_grids, static_argnames=("map_fn", "num_maps", "chunk_size"))
-generate_grids.__doc__ = """``(num_maps, H, W)`` bool grids of ``map_fn(key, params)``; grid ``i``
-from ``map_keys(key, num_maps)[i, 0]`` (jitted: one compile per map_fn, params, num_maps)."""
-add_queries = jax.jit(make_queries, static_argnames=("chunk_size",))
-add_queries.__doc__ = """A :class:`MapBatch` for given grids ``(N, H, W)``: start and goal from
-``map_keys(key, N)[i, 1]`` and ``connected`` (jitted: one compile per grid shape)."""
+_generate_grids = jax.jit(make_grids, static_argnames=("map_fn", "num_maps", "chunk_size"))
+_add_queries = jax.jit(make_queries, static_argnames=("chunk_size",))
+
+
+# The jitted steps are called with every static argument by keyword: jit keys its cache on
+# how static arguments are passed (positional, keyword or left to the default), so any other
+# mix of calls would compile the same program more than once.
+def generate_grids(key, map_fn, params, num_maps: int, chunk_size: int = 256):
+    """``(num_maps, H, W)`` bool grids of ``map_fn(key, params)``; grid ``i`` from
+    ``map_keys(key, num_maps)[i, 0]`` (jitted: one compile per map_fn, params, num_maps)."""
+    return _generate_grids(key, map_fn, params, num_maps=num_maps, chunk_size=chunk_size)
+
+
+def add_queries(key, grids, chunk_size: int = 256) -> MapBatch:
+    """A :class:`MapBatch` for given grids ``(N, H, W)``: start and goal from
+    ``map_keys(key, N)[i, 1]`` and ``connected`` (jitted: one compile per grid shape)."""
+    return _add_queries(key, grids, chunk_size=chunk_size)
 
 
 def generate_batch(key, map_fn, params, num_maps: int, chunk_size: int = 256) -> MapBatch:

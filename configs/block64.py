@@ -1,0 +1,21 @@
+"""block64: kernels trained on 10,000 64x64 block maps (one of the paper's single-kind
+training sets).
+
+Make its dataset (train.py makes it when absent):
+    python -m wpn_jax.data --config block64
+Evaluate (classic planners until the learned kernels land):
+    python eval.py --config block64 --suite generalized
+"""
+
+import ml_collections
+from _common import data_config, eval_config
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.name = "block64"
+    c.seed = 0
+    c.maps = ml_collections.ConfigDict({"kinds": ("block",), "height": 64, "width": 64})
+    c.data = data_config({"block": 10_000})
+    c.eval = eval_config()
+    return c

@@ -1,0 +1,23 @@
+"""mixed64_45k: the paper's 45k training set, 15,000 each of uniform, block and house
+maps at 64x64.
+
+Make its dataset (train.py makes it when absent):
+    python -m wpn_jax.data --config mixed64_45k
+Evaluate (classic planners until the learned kernels land):
+    python eval.py --config mixed64_45k --suite generalized
+"""
+
+import ml_collections
+from _common import data_config, eval_config
+
+KINDS = ("uniform", "block", "house")
+
+
+def get_config() -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.name = "mixed64_45k"
+    c.seed = 0
+    c.maps = ml_collections.ConfigDict({"kinds": KINDS, "height": 64, "width": 64})
+    c.data = data_config({kind: 15_000 for kind in KINDS})
+    c.eval = eval_config()
+    return c
