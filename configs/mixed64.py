@@ -1,7 +1,7 @@
 """mixed64: the paper's 30k training set, 10,000 each of uniform, block and house maps
 at 64x64.
 
-Make its dataset (train.py makes it when absent; about a minute on 2 cores):
+Make its dataset (about 13 s on 2 cores: benchmarks/README.md):
     python -m wpn_jax.data --config mixed64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config mixed64 --suite generalized
