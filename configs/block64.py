@@ -1,7 +1,7 @@
 """block64: kernels trained on 10,000 64x64 block maps (one of the paper's single-kind
 training sets).
 
-Make its dataset (train.py makes it when absent):
+Make its dataset:
     python -m wpn_jax.data --config block64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config block64 --suite generalized

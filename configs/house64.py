@@ -1,6 +1,6 @@
 """house64: the paper's setting trained on 10,000 64x64 house maps only.
 
-Make its dataset (train.py makes it when absent):
+Make its dataset:
     python -m wpn_jax.data --config house64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config house64 --suite generalized

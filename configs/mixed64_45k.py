@@ -1,7 +1,7 @@
 """mixed64_45k: the paper's 45k training set, 15,000 each of uniform, block and house
 maps at 64x64.
 
-Make its dataset (train.py makes it when absent):
+Make its dataset:
     python -m wpn_jax.data --config mixed64_45k
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config mixed64_45k --suite generalized

@@ -1,7 +1,7 @@
 """uniform64: kernels trained on 10,000 64x64 uniform random-fill maps (one of the
 paper's single-kind training sets).
 
-Make its dataset (train.py makes it when absent):
+Make its dataset:
     python -m wpn_jax.data --config uniform64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config uniform64 --suite generalized
