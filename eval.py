@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
 from wpn_jax import benchmark, planners
+from wpn_jax.atomic import write_text_atomic
 from wpn_jax.config import ConfigError, load_config, split_config_overrides
 from wpn_jax.errors import WpnError
 
@@ -45,24 +46,17 @@ def _json_safe(row: dict) -> dict:
             for k, v in row.items()}
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    # Write beside the target, then rename: an interrupted run never leaves half a file.
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_results(rows: list[dict], out: Path, header: str) -> None:
     """results.json, results.csv and results.md in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     safe = [_json_safe(r) for r in rows]
-    _write_atomic(out / "results.json", json.dumps(safe, indent=1) + "\n")
-    with open(out / "results.csv.tmp", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(safe[0]))
-        writer.writeheader()
-        writer.writerows(safe)
-    os.replace(out / "results.csv.tmp", out / "results.csv")
-    _write_atomic(out / "results.md", header + "\n\n" + benchmark.markdown_tables(rows))
+    write_text_atomic(out / "results.json", json.dumps(safe, indent=1) + "\n")
+    table = io.StringIO()
+    writer = csv.DictWriter(table, fieldnames=list(safe[0]))
+    writer.writeheader()
+    writer.writerows(safe)
+    write_text_atomic(out / "results.csv", table.getvalue())
+    write_text_atomic(out / "results.md", header + "\n\n" + benchmark.markdown_tables(rows))
 
 
 def main(argv: list[str]) -> int:

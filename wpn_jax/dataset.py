@@ -57,6 +57,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from wpn_jax.atomic import write_text_atomic
 from wpn_jax.errors import WpnError
 from wpn_jax.features import NUM_FEATURES
 from wpn_jax.maps.generators import KINDS
@@ -126,9 +127,7 @@ def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> tuple[int, str]:
 
 def write_json_atomic(path: Path, obj: Any) -> None:
     """JSON to ``path`` via a temp file and os.replace: readers never see half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(obj, indent=1) + "\n")
 
 
 def read_manifest(directory: Path) -> dict:
