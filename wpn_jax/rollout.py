@@ -1,0 +1,276 @@
+"""A global kernel rolled out from start towards goal: one ``lax.scan`` over steps.
+
+``rollout(step_fn, params, carry, grids, starts, goals, known=None, *, max_steps, ...)``
+runs a policy on a batch of B maps at once. Per step:
+
+1. the 12 view features (:func:`wpn_jax.features.compute`, vmapped over the maps) of each
+   map's agent cell and goal;
+2. ``carry, logits = step_fn(params, carry, features)`` on the whole batch: ``features``
+   (B, 12) float32 in, ``logits`` (B, 8) in the action table's order out;
+3. the greedy action ``argmax(logits)``; the move is checked per map (vmapped): a move
+   onto an obstacle, off the map, or a diagonal whose two adjacent straight cells are not
+   both free (no corner cutting, DESIGN.md) leaves the agent in place. The step counts.
+
+Why the scan runs over steps with the batch inside (and not ``vmap`` of a per-map scan):
+the learned kernels apply BatchNorm, which wants batched tensors, and one batched matmul
+per step is cheaper than B tiny ones. Only the features and the movement are vmapped.
+
+Each map stops on the first of: its agent is on the goal (``reached``); its current cell
+has now been visited ``stuck_visits`` times (``stuck``; the start counts as the first
+visit of its cell and staying in place after a blocked move as another visit); or
+``max_steps`` steps. A stopped map is frozen: its cell repeats in the trace, its carry
+keeps the value after its last step (every carry leaf must have the batch as leading
+axis), its actions are -1. The policy still sees frozen maps' features each step (its
+outputs for them are discarded): with BatchNorm in evaluation mode that changes nothing
+for the others. The scan always runs ``max_steps`` steps.
+
+Partial maps: with ``known`` (B, H, W) the features see unknown cells as blocked, as
+``features.compute`` defines; moves are checked against the true ``grids`` by default
+(the robot bumps into real obstacles and can drive into unseen free space). Pass
+``block_unknown_moves=True`` to also refuse moves onto unknown cells (a rollout in the
+planner's imagination on the known map only).
+
+``rollout`` validates its inputs in Python (raising :class:`PlanningInputError`) and calls
+one jitted function: it compiles once per shape and static argument (``step_fn``,
+``max_steps``, ``stuck_visits``, ``ray_cap``, ``dist_cap``, ``block_unknown_moves``).
+``step_fn`` is part of the cache key by hash: define it once (a module-level function),
+not as a new lambda per call. :func:`rollout_body` is the unchecked pure body for use
+inside a caller's own jit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from wpn_jax import features
+from wpn_jax.actions import DELTAS, DIAGONAL_COST, IS_DIAGONAL, NUM_ACTIONS
+from wpn_jax.errors import PlanningInputError
+
+StepFn = Callable[[Any, Any, jax.Array], tuple[Any, jax.Array]]
+
+
+@struct.dataclass
+class RolloutResult:
+    """One rollout per map of the batch (B maps, T = max_steps)."""
+
+    trace: jax.Array  # (B, T + 1, 2) int32: cell after each step; [:, 0] = start
+    steps: jax.Array  # (B,) int32: steps taken until the stop
+    reached: jax.Array  # (B,) bool: stopped on the goal
+    stuck: jax.Array  # (B,) bool: stopped by the visit rule
+    final: jax.Array  # (B, 2) int32: the cell where the map stopped
+    actions: jax.Array  # (B, T) int32: greedy action per step, -1 after the stop
+    carry: Any  # the policy's carry after each map's last step
+
+
+@struct.dataclass
+class _State:
+    cell: jax.Array  # (B, 2) int32
+    visits: jax.Array  # (B, H, W) int32
+    done: jax.Array  # (B,) bool
+    reached: jax.Array  # (B,) bool
+    stuck: jax.Array  # (B,) bool
+    steps: jax.Array  # (B,) int32
+    carry: Any
+
+
+def move(grid, cell, action, blocked_extra=None):
+    """The cell after ``action`` from ``cell`` on one bool ``grid``: the target if the
+    move is legal (on the map, free, and for a diagonal both adjacent straight cells
+    free), else ``cell``. ``blocked_extra`` (bool, like grid) marks further blocked cells."""
+    blocked = grid if blocked_extra is None else grid | blocked_extra
+    height, width = grid.shape
+    delta = jnp.asarray(DELTAS)[action]
+    target = cell + delta
+
+    def free(r, c):
+        inside = (r >= 0) & (r < height) & (c >= 0) & (c < width)
+        return inside & ~blocked[jnp.clip(r, 0, height - 1), jnp.clip(c, 0, width - 1)]
+
+    corners_free = free(target[0], cell[1]) & free(cell[0], target[1])
+    legal = free(target[0], target[1]) & (~jnp.asarray(IS_DIAGONAL)[action] | corners_free)
+    return jnp.where(legal, target, cell)
+
+
+def _freeze(active, new, old):
+    """``new`` where the map is active, else ``old``, for leaves with a leading batch axis."""
+    def pick(n, o):
+        mask = active.reshape(active.shape + (1,) * (n.ndim - 1))
+        return jnp.where(mask, n, o)
+    return jax.tree.map(pick, new, old)
+
+
+def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
+                 max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
+                 dist_cap: float = features.DIST_CAP,
+                 block_unknown_moves: bool = False) -> RolloutResult:
+    """The pure, unchecked body of :func:`rollout` (jit it yourself, or call ``rollout``)."""
+    grids = jnp.asarray(grids, bool)
+    starts = jnp.asarray(starts, jnp.int32)
+    goals = jnp.asarray(goals, jnp.int32)
+    num_maps = grids.shape[0]
+    if known is None:
+        feature_fn = jax.vmap(lambda g, a, b: features.compute(
+            g, a, b, ray_cap=ray_cap, dist_cap=dist_cap))
+        feature_args = (grids,)
+        unknown = None
+    else:
+        known = jnp.asarray(known, bool)
+        feature_fn = jax.vmap(lambda g, k, a, b: features.compute(
+            g, a, b, k, ray_cap=ray_cap, dist_cap=dist_cap))
+        feature_args = (grids, known)
+        unknown = ~known if block_unknown_moves else None
+    move_fn = jax.vmap(move) if unknown is None else jax.vmap(
+        lambda g, c, a, u: move(g, c, a, u))
+    batch = jnp.arange(num_maps)
+
+    at_goal = jnp.all(starts == goals, axis=1)
+    visits = jnp.zeros(grids.shape, jnp.int32).at[batch, starts[:, 0], starts[:, 1]].set(1)
+    init = _State(cell=starts, visits=visits, done=at_goal, reached=at_goal,
+                  stuck=jnp.zeros(num_maps, bool), steps=jnp.zeros(num_maps, jnp.int32),
+                  carry=carry)
+
+    def step(state: _State):
+        feats = feature_fn(*feature_args, state.cell, goals)
+        new_carry, logits = step_fn(params, state.carry, feats)
+        if logits.shape != (num_maps, NUM_ACTIONS):
+            raise PlanningInputError(f"step_fn must return logits of shape ({num_maps}, "
+                                     f"{NUM_ACTIONS}), got {logits.shape}")
+        action = jnp.argmax(logits, axis=-1).astype(jnp.int32)
+        moved = move_fn(grids, state.cell, action, *(() if unknown is None else (unknown,)))
+        active = ~state.done
+        cell = jnp.where(active[:, None], moved, state.cell)
+        visits = state.visits.at[batch, cell[:, 0], cell[:, 1]].add(active.astype(jnp.int32))
+        reached = active & jnp.all(cell == goals, axis=1)
+        count = visits[batch, cell[:, 0], cell[:, 1]]
+        stuck = active & ~reached & (count >= stuck_visits)
+        new = _State(cell=cell, visits=visits, done=state.done | reached | stuck,
+                     reached=state.reached | reached, stuck=state.stuck | stuck,
+                     steps=state.steps + active.astype(jnp.int32),
+                     carry=_freeze(active, new_carry, state.carry))
+        return new, jnp.where(active, action, -1)
+
+    def body(state: _State, _):
+        # No lax.cond to skip the policy once every map has stopped: measured 4-40x slower on
+        # 1500 64x64 maps (the branches seem to copy the (B, H, W) visit counts each step).
+        state, action = step(state)
+        return state, (state.cell, action)
+
+    final, (cells, actions) = jax.lax.scan(body, init, None, length=max_steps)
+    trace = jnp.concatenate([starts[:, None], jnp.swapaxes(cells, 0, 1)], axis=1)
+    return RolloutResult(trace=trace, steps=final.steps, reached=final.reached,
+                         stuck=final.stuck, final=final.cell, actions=actions.T,
+                         carry=final.carry)
+
+
+_STATIC = ("step_fn", "max_steps", "stuck_visits", "ray_cap", "dist_cap",
+           "block_unknown_moves")
+_rollout_jit = jax.jit(rollout_body, static_argnames=_STATIC)
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise PlanningInputError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_cells(name: str, cells, grids: np.ndarray) -> np.ndarray:
+    arr = np.asarray(cells)
+    num_maps, height, width = grids.shape
+    if arr.shape != (num_maps, 2) or not np.issubdtype(arr.dtype, np.integer):
+        raise PlanningInputError(f"{name} must be an integer array of shape ({num_maps}, 2), "
+                                 f"got {arr.dtype} {arr.shape}")
+    inside = (arr >= 0).all(1) & (arr[:, 0] < height) & (arr[:, 1] < width)
+    for i in np.flatnonzero(~inside)[:1]:
+        raise PlanningInputError(f"map {i}: {name[:-1]} {tuple(arr[i].tolist())} is outside "
+                                 f"the {height}x{width} grid")
+    on_obstacle = grids[np.arange(num_maps), arr[:, 0], arr[:, 1]]
+    for i in np.flatnonzero(on_obstacle)[:1]:
+        raise PlanningInputError(f"map {i}: {name[:-1]} {tuple(arr[i].tolist())} is on an "
+                                 f"obstacle")
+    return arr
+
+
+def _check_inputs(carry, grids, starts, goals, known) -> None:
+    grid_arr = np.asarray(grids)
+    if grid_arr.ndim != 3 or 0 in grid_arr.shape:
+        raise PlanningInputError(f"grids must be a non-empty (B, H, W) array, got shape "
+                                 f"{grid_arr.shape}")
+    if grid_arr.dtype != np.bool_:
+        raise PlanningInputError(f"grids must be bool (True = obstacle), got {grid_arr.dtype}")
+    if known is not None and np.shape(known) != grid_arr.shape:
+        raise PlanningInputError(f"known must have the grids' shape {grid_arr.shape}, got "
+                                 f"{np.shape(known)}")
+    _check_cells("starts", starts, grid_arr)
+    _check_cells("goals", goals, grid_arr)
+    for path, leaf in jax.tree_util.tree_leaves_with_path(carry):
+        if np.ndim(leaf) < 1 or np.shape(leaf)[0] != grid_arr.shape[0]:
+            raise PlanningInputError(
+                f"carry leaf {jax.tree_util.keystr(path)} must have the batch "
+                f"({grid_arr.shape[0]}) as leading axis, got shape {np.shape(leaf)}")
+
+
+def rollout(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
+            max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
+            dist_cap: float = features.DIST_CAP,
+            block_unknown_moves: bool = False) -> RolloutResult:
+    """Roll ``step_fn`` out greedily on B maps (module docstring: semantics).
+
+    ``grids`` (B, H, W) bool, True = obstacle; ``starts``, ``goals`` (B, 2) integer
+    (row, col) on free cells; ``known`` optional (B, H, W) bool; ``carry`` a pytree
+    whose leaves have leading axis B; ``step_fn(params, carry, features (B, 12)) ->
+    (carry, logits (B, 8))`` a hashable function (jit static argument).
+    ``stuck_visits >= 2``; pass more than ``max_steps + 1`` to switch the rule off.
+    Raises PlanningInputError for bad input. Jitted: one compile per shape and statics.
+    """
+    max_steps = _check_int("max_steps", max_steps, 1)
+    stuck_visits = _check_int("stuck_visits", stuck_visits, 2)
+    _check_inputs(carry, grids, starts, goals, known)
+    # Every static argument by keyword: jit keys its cache on how they are passed.
+    return _rollout_jit(params=params, carry=carry, grids=grids, starts=starts, goals=goals,
+                        known=known, step_fn=step_fn, max_steps=max_steps,
+                        stuck_visits=stuck_visits,
+                        ray_cap=float(ray_cap), dist_cap=float(dist_cap),
+                        block_unknown_moves=bool(block_unknown_moves))
+
+
+def cache_size() -> int:
+    """Programs the jitted rollout has compiled so far (for compile-once checks)."""
+    return _rollout_jit._cache_size()
+
+
+def path(result: RolloutResult, index: int) -> np.ndarray:
+    """The cells map ``index`` visited, (N, 2) int32, start first, with the repeats of
+    blocked moves and of the frozen tail removed (consecutive duplicates dropped)."""
+    trace = np.asarray(result.trace[index])[: int(result.steps[index]) + 1]
+    keep = np.ones(len(trace), bool)
+    keep[1:] = np.any(trace[1:] != trace[:-1], axis=1)
+    return trace[keep]
+
+
+def path_lengths(result: RolloutResult, diagonal_cost: float = DIAGONAL_COST) -> np.ndarray:
+    """Length of each map's trace, (B,) float64: 1 per straight move, ``diagonal_cost``
+    per diagonal one, blocked moves and repeats free (``metrics.path_length`` of
+    :func:`path`, vectorised)."""
+    trace = np.asarray(result.trace, np.int64)
+    step = np.abs(np.diff(trace, axis=1))  # frozen steps are (0, 0)
+    moved = step.max(axis=2) > 0
+    diagonal = step.min(axis=2) > 0
+    return np.where(diagonal, diagonal_cost, np.where(moved, 1.0, 0.0)).sum(axis=1)
+
+
+# Unit vectors of the 8 actions, for the hand-made kernel below.
+_UNIT = (DELTAS / np.where(IS_DIAGONAL, math.sqrt(2.0), 1.0)[:, None]).astype(np.float32)
+
+
+def towards_goal_step(params, carry, feats):
+    """A hand-made kernel (no learning): the action closest in angle to the straight line
+    to the goal, from features 8-9. Ignores obstacles, so it stalls behind walls. Use as a
+    baseline or test kernel; ``params`` and ``carry`` pass through unchanged."""
+    return carry, feats[:, 8:10] @ jnp.asarray(_UNIT).T
