@@ -52,3 +52,31 @@ def data_config(mixture: dict, size: int = 64, **overrides) -> ml_collections.Co
     c.num_blocks = None  # block maps: (min, max) blocks per map
     c.update(overrides)
     return c
+
+
+def train_config(**overrides) -> ml_collections.ConfigDict:
+    """Training of the CAE, the view kernel and the map kernel (``python train.py``).
+
+    The paper's values where it gives them: Adam, lr 0.01, batch 50, 100 epochs for the
+    view kernel, 50 for the map kernel, hidden size 8, latent 100. The map kernel reads
+    a *frozen* CAE: latents are computed once for every map after the CAE is trained
+    (cheaper, and the latent keeps one meaning while the LSTM learns to read it).
+    """
+    c = ml_collections.ConfigDict()
+    c.batch_size = 50
+    c.learning_rate = 0.01
+    c.view_epochs = 100
+    c.map_epochs = 50
+    c.hidden_size = 8
+    # CAE: the reconstruction MSE plateaus within ~10 epochs over 10k-30k maps and an
+    # epoch over 30k 64x64 maps is minutes on 2 cores, so 20 epochs, not the LSTM's 100.
+    c.cae_epochs = 20
+    c.cae_batch_size = 50
+    c.cae_learning_rate = 0.001
+    c.cae_size = 64  # maps reach the CAE resized to cae_size x cae_size (multiple of 16)
+    c.latent_size = 100
+    c.checkpoint_every_steps = 500  # also at every epoch end and on Ctrl-C
+    c.stop_after_steps = 0  # > 0: stop (as on Ctrl-C) after this many steps of one model
+    c.progress = True  # tqdm bars
+    c.update(overrides)
+    return c

@@ -2,6 +2,8 @@
 
 Make its dataset:
     python -m wpn_jax.data --config house64
+Train the CAE, the view and the map kernel (workdir runs/house64; rerun to resume):
+    python train.py --config house64
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config house64 --suite generalized
 Expected (A*, 64x64 uniform + house): success = the share of connected pairs, about
@@ -9,7 +11,7 @@ Expected (A*, 64x64 uniform + house): success = the share of connected pairs, ab
 """
 
 import ml_collections
-from _common import data_config, eval_config
+from _common import data_config, eval_config, train_config
 
 
 def get_config() -> ml_collections.ConfigDict:
@@ -18,5 +20,6 @@ def get_config() -> ml_collections.ConfigDict:
     c.seed = 0
     c.maps = ml_collections.ConfigDict({"kinds": ("house",), "height": 64, "width": 64})
     c.data = data_config({"house": 10_000})
+    c.train = train_config()
     c.eval = eval_config()
     return c

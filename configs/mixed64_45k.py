@@ -3,12 +3,14 @@ maps at 64x64.
 
 Make its dataset:
     python -m wpn_jax.data --config mixed64_45k
+Train the CAE, the view and the map kernel (workdir runs/mixed64_45k; rerun to resume):
+    python train.py --config mixed64_45k
 Evaluate (classic planners until the learned kernels land):
     python eval.py --config mixed64_45k --suite generalized
 """
 
 import ml_collections
-from _common import data_config, eval_config
+from _common import data_config, eval_config, train_config
 
 KINDS = ("uniform", "block", "house")
 
@@ -19,5 +21,6 @@ def get_config() -> ml_collections.ConfigDict:
     c.seed = 0
     c.maps = ml_collections.ConfigDict({"kinds": KINDS, "height": 64, "width": 64})
     c.data = data_config({kind: 15_000 for kind in KINDS})
+    c.train = train_config()
     c.eval = eval_config()
     return c

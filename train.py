@@ -1,0 +1,58 @@
+"""Train the CAE, the view kernel and the map kernel of a config.
+
+    python train.py --config house64 [--workdir DIR] [--models cae,view,map] [--config.x=y]
+
+The dataset is made when absent (``datasets/<config>`` or ``--data DIR``). The default
+workdir is ``runs/<config>``; rerunning the same command resumes from the last checkpoint
+(Ctrl-C saves one first). Logs: ``DIR/metrics.jsonl``, ``DIR/tb/``, ``DIR/curves_*.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+MODELS = ("cae", "view", "map")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from wpn_jax import data, training
+    from wpn_jax.checkpoint import CheckpointError
+    from wpn_jax.config import ConfigError, load_config, split_config_overrides
+
+    argv = sys.argv[1:] if argv is None else argv
+    overrides, rest = split_config_overrides(argv)
+    parser = argparse.ArgumentParser(prog="python train.py", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", default="house64", help="a config name in configs/")
+    parser.add_argument("--workdir", type=Path, default=None,
+                        help="run directory (default: runs/<config>)")
+    parser.add_argument("--data", type=Path, default=None,
+                        help="dataset directory (default: datasets/<config>)")
+    parser.add_argument("--models", default=",".join(MODELS),
+                        help="comma-separated subset of cae,view,map (map needs cae)")
+    args = parser.parse_args(rest)
+    prog = "python train.py: error:"
+    models = tuple(m for m in args.models.split(",") if m)
+    if not models or set(models) - set(MODELS):
+        print(f"{prog} --models takes a subset of {','.join(MODELS)}, got {args.models!r}",
+              file=sys.stderr)
+        return 2
+    try:
+        config = load_config(args.config, overrides)
+        workdir = args.workdir or Path("runs") / config.name
+        dataset = data.prepare(config, args.data, progress=config.train.progress)
+        training.run(config, workdir, dataset, models)
+    except (ConfigError, data.DatasetError, CheckpointError) as err:
+        print(f"{prog} {err}", file=sys.stderr)
+        return 2
+    except training.Interrupted as stop:
+        print(f"python train.py: {stop}; rerun the same command to resume", file=sys.stderr)
+        return 130
+    print(f"python train.py: done; {workdir}/metrics.jsonl, checkpoints in "
+          f"{workdir}/checkpoints")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,358 @@
+"""Training of the CAE and the view / map kernels: jitted steps, the epoch loop, logs and
+checkpoints.
+
+``make_train(config, name)`` closes over the config and returns jitted functions over
+a plain pytree state (``params``, ``batch_stats``, ``opt`` and the epoch's running
+``sums``): the model is split into ``graphdef, state`` once. Shuffling is the only
+randomness: epoch e of model m draws its order from ``fold_in(fold_in(key(seed), m), e)``
+and the data iteration is deterministic given it, so a run resumed from a checkpoint
+(at an epoch end or mid-epoch at a saved step) reproduces the uninterrupted run bit
+for bit. Loss and accuracy are sums over every real step of the epoch (not the last
+batch): sequence cross-entropy over masked steps / the number of real steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx
+from tqdm import tqdm
+
+from wpn_jax.checkpoint import ModelCheckpoints
+from wpn_jax.features import NUM_FEATURES
+from wpn_jax.models import create
+from wpn_jax.models.cae import CAE, to_cae_input
+from wpn_jax.models.lstm import LSTMKernel, map_inputs
+
+MODEL_IDS = {"cae": 0, "view": 1, "map": 2}
+LATENT_BATCH = 256
+
+
+def create_model(config, name: str):
+    """A freshly initialised ``cae``, ``view`` or ``map`` model of ``config``."""
+    t = config.train
+    key = jax.random.fold_in(jax.random.key(config.seed), MODEL_IDS[name])
+    if name == "cae":
+        return create(CAE, t.cae_size, t.latent_size, key=key)
+    inputs = NUM_FEATURES + (t.latent_size if name == "map" else 0)
+    return create(LSTMKernel, inputs, t.hidden_size, key=key)
+
+
+def _optimizer(config, name):
+    lr = config.train.cae_learning_rate if name == "cae" else config.train.learning_rate
+    return optax.adam(lr)
+
+
+def init_state_like(config, name, params, batch_stats):
+    """The training state pytree for these parameters (fresh optimizer, zero sums)."""
+    return {"params": params, "batch_stats": batch_stats,
+            "opt": _optimizer(config, name).init(params),
+            "sums": jnp.zeros(3, jnp.float32)}  # loss sum, correct, count
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainFns:
+    """``init() -> state``; ``train_step(state, *batch) -> state`` (adds to ``sums``);
+    ``eval_sums(state, *batch) -> (3,)`` sums; ``loss(state, *batch)`` the batch mean."""
+
+    graphdef: nnx.GraphDef
+    init: Callable
+    train_step: Callable
+    eval_sums: Callable
+    loss: Callable
+
+
+def _sequence_sums(logits, actions, mask):
+    m = mask.astype(jnp.float32)
+    ce = optax.softmax_cross_entropy_with_integer_labels(logits, actions)
+    correct = (jnp.argmax(logits, -1) == actions).astype(jnp.float32)
+    return jnp.stack([(ce * m).sum(), (correct * m).sum(), m.sum()])
+
+
+def make_train(config, name: str) -> TrainFns:
+    """Jitted training functions of model ``name`` (``cae``, ``view``, ``map``).
+
+    Batches: the CAE takes ``(x, weight)`` with x (B, S, S) in [-1, 1] and weight (B,)
+    (0 for padding rows); the kernels take ``(features, actions, mask, latents)``,
+    latents (B, L) for the map kernel and None for the view kernel.
+    """
+    graphdef, params, stats = nnx.split(create_model(config, name), nnx.Param, nnx.BatchStat)
+    tx = _optimizer(config, name)
+
+    def forward_sums(params, stats, batch, train):
+        model = nnx.merge(graphdef, params, stats, copy=True)
+        if name == "cae":
+            x, weight = batch
+            err = ((model(x, train=train) - x) ** 2).mean(axis=(1, 2))
+            sums = jnp.stack([(err * weight).sum(), jnp.float32(0), weight.sum()])
+        else:
+            feats, actions, mask, latents = batch
+            x = feats if latents is None else map_inputs(feats, latents)
+            sums = _sequence_sums(model(x, mask, train=train), actions, mask)
+        return sums, nnx.state(model, nnx.BatchStat)
+
+    def loss_fn(params, stats, batch):
+        sums, new_stats = forward_sums(params, stats, batch, True)
+        return sums[0] / jnp.maximum(sums[2], 1.0), (sums, new_stats)
+
+    @jax.jit
+    def train_step(state, *batch):
+        grads, (sums, new_stats) = jax.grad(loss_fn, has_aux=True)(
+            state["params"], state["batch_stats"], batch)
+        updates, opt = tx.update(grads, state["opt"], state["params"])
+        return {"params": optax.apply_updates(state["params"], updates),
+                "batch_stats": new_stats, "opt": opt, "sums": state["sums"] + sums}
+
+    @jax.jit
+    def eval_sums(state, *batch):
+        return forward_sums(state["params"], state["batch_stats"], batch, False)[0]
+
+    @jax.jit
+    def loss(state, *batch):
+        sums = eval_sums(state, *batch)
+        return sums[0] / jnp.maximum(sums[2], 1.0)
+
+    return TrainFns(graphdef, lambda: init_state_like(config, name, params, stats),
+                    train_step, eval_sums, loss)
+
+
+def to_model(fns: TrainFns, state):
+    """The NNX model holding a training state's parameters and statistics."""
+    return nnx.merge(fns.graphdef, state["params"], state["batch_stats"])
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def epoch_key(config, name: str, epoch: int):
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(config.seed),
+                                                 MODEL_IDS[name]), epoch)
+
+
+def cae_inputs(grids: np.ndarray, size: int) -> np.ndarray:
+    """int8 (N, size, size) in {-1, 1} (converted in chunks to bound memory)."""
+    return np.concatenate([np.asarray(to_cae_input(grids[i:i + 1024], size), np.int8)
+                           for i in range(0, len(grids), 1024)] or
+                          [np.zeros((0, size, size), np.int8)])
+
+
+def cae_batches(x: np.ndarray, batch_size: int, key=None) -> Iterable[tuple]:
+    """Shuffled full batches (``key``) or every map in order, the last padded (weight 0)."""
+    if key is not None:
+        order = np.random.default_rng(jax.random.key_data(key).tolist()).permutation(len(x))
+        for i in range(0, len(x) // batch_size * batch_size, batch_size):
+            idx = order[i:i + batch_size]
+            yield x[idx].astype(np.float32), np.ones(batch_size, np.float32)
+        return
+    for i in range(0, len(x), batch_size):
+        chunk = x[i:i + batch_size].astype(np.float32)
+        weight = np.ones(batch_size, np.float32)
+        weight[len(chunk):] = 0
+        pad = np.zeros((batch_size - len(chunk), *x.shape[1:]), np.float32)
+        yield np.concatenate([chunk, pad]), weight
+
+
+def sequence_batches(dataset, batch_size, split, key=None, latents=None) -> Iterable[tuple]:
+    """(features, actions, mask, latents-or-None) batches of a demonstration dataset."""
+    for b in dataset.iterate_batches(batch_size, key, split=split,
+                                     drop_remainder=key is not None):
+        lat = None if latents is None else latents[np.maximum(b.map_index, 0)]
+        yield b.features, b.actions, b.mask, lat
+
+
+def compute_latents(cae: CAE, grids: np.ndarray) -> np.ndarray:
+    """Frozen latents (N, L) of every map (eval-mode CAE)."""
+    graphdef, state = nnx.split(cae)
+    encode = jax.jit(lambda s, x: nnx.merge(graphdef, s).encode(x, train=False))
+    out = []
+    for x, weight in cae_batches(cae_inputs(grids, cae.size), LATENT_BATCH):
+        out.append(np.asarray(encode(state, x))[weight > 0])
+    return np.concatenate(out) if out else np.zeros((0, cae.latent_size), np.float32)
+
+
+# ----------------------------------------------------------------------------- loop
+
+
+class Interrupted(Exception):
+    """Training stopped (Ctrl-C or ``train.stop_after_steps``) after saving a checkpoint."""
+
+
+def _ratio(sums) -> tuple[float, float | None]:
+    sums = np.asarray(sums, np.float64)
+    count = max(sums[2], 1.0)
+    return float(sums[0] / count), float(sums[1] / count)
+
+
+def train_model(config, name: str, workdir: Path, train_batches: Callable[[int], Iterable],
+                val_batches: Callable[[], Iterable], epochs: int, logger) -> dict:
+    """Train model ``name`` for ``epochs`` epochs, resuming from its last checkpoint.
+
+    ``train_batches(epoch)`` must give the same batches every time for one epoch.
+    Returns the final state. Raises :class:`Interrupted` after saving on Ctrl-C.
+    """
+    fns = make_train(config, name)
+    ckpt = ModelCheckpoints(workdir, name)
+    state = fns.init()
+    epoch, batch_done, step, done = 0, 0, 0, False
+    try:
+        if ckpt.latest_step() is not None:
+            state, meta = ckpt.restore(state)
+            epoch, batch_done, step, done = (meta["epoch"], meta["batch"], meta["step"],
+                                             meta["done"])
+        if done and epoch >= epochs:
+            return state
+        logger.forget(name, after_epoch=epoch)  # lines logged past the checkpoint
+        every, stop_after = config.train.checkpoint_every_steps, config.train.stop_after_steps
+        started = step
+
+        def save(finished=False):
+            ckpt.save(step, state, {"epoch": epoch, "batch": batch_done, "step": step,
+                                    "done": finished})
+
+        try:
+            while epoch < epochs:
+                began = time.perf_counter()
+                bar = tqdm(desc=f"{name} epoch {epoch + 1}/{epochs}", unit="batch",
+                           disable=not config.train.progress, leave=False)
+                for i, batch in enumerate(train_batches(epoch)):
+                    if i < batch_done:
+                        continue  # resumed mid-epoch: these were trained before
+                    state = fns.train_step(state, *batch)
+                    step, batch_done = step + 1, i + 1
+                    bar.update()
+                    if every and step % every == 0:
+                        save()
+                    if stop_after and step - started >= stop_after:
+                        raise KeyboardInterrupt
+                bar.close()
+                train_loss, train_acc = _ratio(state["sums"])
+                val = sum((fns.eval_sums(state, *b) for b in val_batches()),
+                          jnp.zeros(3, jnp.float32))
+                val_loss, val_acc = _ratio(val)
+                epoch, batch_done = epoch + 1, 0
+                state = {**state, "sums": jnp.zeros(3, jnp.float32)}
+                logger.log({"model": name, "epoch": epoch, "step": step,
+                            "train_loss": train_loss,
+                            "train_accuracy": None if name == "cae" else train_acc,
+                            "val_loss": val_loss,
+                            "val_accuracy": None if name == "cae" else val_acc,
+                            "time_s": round(time.perf_counter() - began, 3)})
+                save(finished=epoch >= epochs)
+        except KeyboardInterrupt:
+            save()
+            raise Interrupted(f"{name}: stopped at epoch {epoch + 1}, batch {batch_done} "
+                              f"(step {step}); checkpoint saved in {ckpt.directory}") from None
+        return state
+    finally:
+        ckpt.close()
+
+
+class Logger:
+    """``metrics.jsonl`` (one line per epoch and model), TensorBoard events in ``tb/``
+    and a training-curve PNG per model, redrawn every epoch."""
+
+    def __init__(self, workdir: Path):
+        self.workdir = Path(workdir)
+        self.path = self.workdir / "metrics.jsonl"
+        self._writer = None
+
+    def records(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        return [json.loads(line) for line in self.path.read_text().splitlines() if line]
+
+    def forget(self, name: str, after_epoch: int) -> None:
+        """Drop ``name``'s lines past ``after_epoch`` (logged, then interrupted before the
+        checkpoint): the resumed run logs them again."""
+        rows = self.records()
+        keep = [r for r in rows if r["model"] != name or r["epoch"] <= after_epoch]
+        if len(keep) != len(rows):
+            tmp = self.path.with_suffix(".tmp")
+            tmp.write_text("".join(json.dumps(r) + "\n" for r in keep))
+            tmp.replace(self.path)
+
+    def log(self, record: dict) -> None:
+        with self.path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+        if self._writer is None:
+            from tensorboardX import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.workdir / "tb"))
+        for key in ("train_loss", "val_loss", "train_accuracy", "val_accuracy"):
+            if record.get(key) is not None:
+                self._writer.add_scalar(f"{record['model']}/{key}", record[key],
+                                        record["epoch"])
+        self._writer.flush()
+        self.plot(record["model"])
+
+    def plot(self, name: str) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rows = [r for r in self.records() if r["model"] == name]
+        epochs = [r["epoch"] for r in rows]
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+        axes[0].plot(epochs, [r["train_loss"] for r in rows], label="train")
+        axes[0].plot(epochs, [r["val_loss"] for r in rows], label="validation")
+        axes[0].set(xlabel="epoch", ylabel="MSE" if name == "cae" else "cross-entropy",
+                    title=f"{name} loss")
+        axes[0].legend()
+        if name != "cae":
+            axes[1].plot(epochs, [r["val_accuracy"] for r in rows], label="validation")
+            axes[1].plot(epochs, [r["train_accuracy"] for r in rows], label="train")
+            axes[1].legend()
+        axes[1].set(xlabel="epoch", ylabel="accuracy", title=f"{name} accuracy")
+        fig.tight_layout()
+        fig.savefig(self.workdir / f"curves_{name}.png", dpi=80)
+        plt.close(fig)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+
+
+def run(config, workdir, dataset, models=("cae", "view", "map")) -> dict:
+    """Train ``models`` in the order CAE -> latents -> view -> map; finished ones are
+    skipped (restored). Returns {name: final state}. Raises :class:`Interrupted`."""
+    from wpn_jax.checkpoint import save_or_check_config
+
+    workdir = Path(workdir)
+    save_or_check_config(workdir, config)
+    t, logger, out = config.train, Logger(workdir), {}
+    try:
+        if "cae" in models or "map" in models:
+            size = t.cae_size
+            train_x = cae_inputs(dataset.maps("train"), size)
+            val_x = cae_inputs(dataset.maps("val"), size)
+            out["cae"] = train_model(
+                config, "cae", workdir,
+                lambda e: cae_batches(train_x, t.cae_batch_size, epoch_key(config, "cae", e)),
+                lambda: cae_batches(val_x, t.cae_batch_size), t.cae_epochs, logger)
+        if "view" in models:
+            out["view"] = train_model(
+                config, "view", workdir,
+                lambda e: sequence_batches(dataset, t.batch_size, "train",
+                                           epoch_key(config, "view", e)),
+                lambda: sequence_batches(dataset, t.batch_size, "val"), t.view_epochs, logger)
+        if "map" in models:
+            cae = to_model(make_train(config, "cae"), out["cae"])
+            latents = compute_latents(cae, dataset.maps("all"))
+            out["map"] = train_model(
+                config, "map", workdir,
+                lambda e: sequence_batches(dataset, t.batch_size, "train",
+                                           epoch_key(config, "map", e), latents),
+                lambda: sequence_batches(dataset, t.batch_size, "val", latents=latents),
+                t.map_epochs, logger)
+    finally:
+        logger.close()
+    return out
