@@ -80,3 +80,17 @@ def train_config(**overrides) -> ml_collections.ConfigDict:
     c.progress = True  # tqdm bars
     c.update(overrides)
     return c
+
+
+def experiment_config(name: str, mixture: dict, size: int = 64,
+                      **data_overrides) -> ml_collections.ConfigDict:
+    """An experiment: its dataset (``mixture`` of kinds at size x size, ``data_overrides``
+    as in :func:`data_config`), training and evaluation; the config files differ only in
+    these arguments and their overrides."""
+    c = ml_collections.ConfigDict()
+    c.name = name
+    c.seed = 0
+    c.data = data_config(mixture, size, **data_overrides)
+    c.train = train_config()
+    c.eval = eval_config()
+    return c

@@ -10,15 +10,8 @@ Evaluate (classic planners until the learned kernels land):
 """
 
 import ml_collections
-from _common import data_config, eval_config, train_config
+from _common import experiment_config
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "block64"
-    c.seed = 0
-    c.maps = ml_collections.ConfigDict({"kinds": ("block",), "height": 64, "width": 64})
-    c.data = data_config({"block": 10_000})
-    c.train = train_config()
-    c.eval = eval_config()
-    return c
+    return experiment_config("block64", {"block": 10_000})

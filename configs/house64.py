@@ -11,15 +11,8 @@ Expected (A*, 64x64 uniform + house): success = the share of connected pairs, ab
 """
 
 import ml_collections
-from _common import data_config, eval_config, train_config
+from _common import experiment_config
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "house64"
-    c.seed = 0
-    c.maps = ml_collections.ConfigDict({"kinds": ("house",), "height": 64, "width": 64})
-    c.data = data_config({"house": 10_000})
-    c.train = train_config()
-    c.eval = eval_config()
-    return c
+    return experiment_config("house64", {"house": 10_000})

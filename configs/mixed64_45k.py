@@ -10,17 +10,10 @@ Evaluate (classic planners until the learned kernels land):
 """
 
 import ml_collections
-from _common import data_config, eval_config, train_config
+from _common import experiment_config
 
 KINDS = ("uniform", "block", "house")
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "mixed64_45k"
-    c.seed = 0
-    c.maps = ml_collections.ConfigDict({"kinds": KINDS, "height": 64, "width": 64})
-    c.data = data_config({kind: 15_000 for kind in KINDS})
-    c.train = train_config()
-    c.eval = eval_config()
-    return c
+    return experiment_config("mixed64_45k", {kind: 15_000 for kind in KINDS})

@@ -5,21 +5,16 @@
 """
 
 import ml_collections
-from _common import data_config, eval_config, train_config
+from _common import experiment_config, train_config
 
 
 def get_config() -> ml_collections.ConfigDict:
-    c = ml_collections.ConfigDict()
-    c.name = "smoke"
-    c.seed = 0
-    c.maps = ml_collections.ConfigDict({"kinds": ("house",), "height": 16, "width": 16})
-    c.data = data_config({"uniform": 12, "block": 12, "house": 12}, size=16,
-                         pairs_per_map=2, shard_size=8, val_fraction=0.25)
+    c = experiment_config("smoke", {"uniform": 12, "block": 12, "house": 12}, size=16,
+                          pairs_per_map=2, shard_size=8, val_fraction=0.25)
     # 16x16 maps reach a 16x16 CAE (1x1 bottleneck); 2 epochs of a few batches each.
     c.train = train_config(batch_size=8, view_epochs=2, map_epochs=2, cae_epochs=2,
                            cae_batch_size=8, cae_size=16, latent_size=16,
                            checkpoint_every_steps=2, progress=False)
-    c.eval = eval_config()
     c.eval.sizes = (8, 16)
     c.eval.maps_per_size = (20, 20)
     c.eval.large_maps = ("random/random512-10-0",)

@@ -13,10 +13,10 @@ def test_every_config_loads_and_names_itself():
 
 
 def test_overrides_set_typed_values():
-    config = load_config("smoke", ["eval.seed=7", "eval.sizes=[8]", "maps.kinds=['block']"])
+    config = load_config("smoke", ["eval.seed=7", "eval.sizes=[8]", "data.mixture.block=5"])
     assert config.eval.seed == 7
     assert config.eval.sizes == (8,)
-    assert config.maps.kinds == ("block",)
+    assert config.data.mixture.block == 5
 
 
 def test_unknown_config_lists_the_known_ones():
