@@ -301,17 +301,20 @@ class Logger:
 
         rows = [r for r in self.records() if r["model"] == name]
         epochs = [r["epoch"] for r in rows]
-        fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+        has_accuracy = name != "cae"  # the auto-encoder has a loss only
+        fig, axes = plt.subplots(1, 1 + has_accuracy, figsize=(4.5 * (1 + has_accuracy), 3.5),
+                                 squeeze=False)
+        axes = axes[0]
         axes[0].plot(epochs, [r["train_loss"] for r in rows], label="train")
         axes[0].plot(epochs, [r["val_loss"] for r in rows], label="validation")
         axes[0].set(xlabel="epoch", ylabel="MSE" if name == "cae" else "cross-entropy",
                     title=f"{name} loss")
         axes[0].legend()
-        if name != "cae":
+        if has_accuracy:
             axes[1].plot(epochs, [r["val_accuracy"] for r in rows], label="validation")
             axes[1].plot(epochs, [r["train_accuracy"] for r in rows], label="train")
             axes[1].legend()
-        axes[1].set(xlabel="epoch", ylabel="accuracy", title=f"{name} accuracy")
+            axes[1].set(xlabel="epoch", ylabel="accuracy", title=f"{name} accuracy")
         fig.tight_layout()
         fig.savefig(self.workdir / f"curves_{name}.png", dpi=80)
         plt.close(fig)
