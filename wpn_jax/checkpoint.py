@@ -17,6 +17,7 @@ import ml_collections
 import orbax.checkpoint as ocp
 from flax import nnx
 
+from wpn_jax.atomic import write_text_atomic
 from wpn_jax.errors import WpnError
 
 CONFIG_FILE = "config.json"
@@ -70,9 +71,7 @@ def save_or_check_config(workdir: Path, config: ml_collections.ConfigDict) -> No
                                   f"fields: {'; '.join(diff)} (use another --workdir)")
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(cfg, indent=1, sort_keys=True))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(cfg, indent=1, sort_keys=True))
 
 
 def load_config(workdir: Path) -> ml_collections.ConfigDict:

@@ -26,6 +26,7 @@ import optax
 from flax import nnx
 from tqdm import tqdm
 
+from wpn_jax.atomic import write_text_atomic
 from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.features import NUM_FEATURES
 from wpn_jax.models import create
@@ -275,9 +276,7 @@ class Logger:
         rows = self.records()
         keep = [r for r in rows if r["model"] != name or r["epoch"] <= after_epoch]
         if len(keep) != len(rows):
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text("".join(json.dumps(r) + "\n" for r in keep))
-            tmp.replace(self.path)
+            write_text_atomic(self.path, "".join(json.dumps(r) + "\n" for r in keep))
 
     def log(self, record: dict) -> None:
         with self.path.open("a") as f:
