@@ -1,10 +1,13 @@
 """Train the CAE, the view kernel and the map kernel of a config.
 
     python train.py --config house64 [--workdir DIR] [--models cae,view,map] [--config.x=y]
+                    [--export weights/house64]
 
 The dataset is made when absent (``datasets/<config>`` or ``--data DIR``). The default
 workdir is ``runs/<config>``; rerunning the same command resumes from the last checkpoint
 (Ctrl-C saves one first). Logs: ``DIR/metrics.jsonl``, ``DIR/tb/``, ``DIR/curves_*.png``.
+``--export DEST`` writes the finished models' weights (no optimizer state) to DEST, as
+shipped in ``weights/`` for eval.py.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ MODELS = ("cae", "view", "map")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wpn_jax import data, training
+    from wpn_jax import checkpoint, data, training
     from wpn_jax.checkpoint import CheckpointError
     from wpn_jax.config import ConfigError, load_config, split_config_overrides
 
@@ -31,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="dataset directory (default: datasets/<config>)")
     parser.add_argument("--models", default=",".join(MODELS),
                         help="comma-separated subset of cae,view,map (map needs cae)")
+    parser.add_argument("--export", type=Path, default=None,
+                        help="when training is done, write the weights here (eval.py's "
+                             "default for a config is weights/<config>)")
     args = parser.parse_args(rest)
     prog = "python train.py: error:"
     models = tuple(m for m in args.models.split(",") if m)
@@ -43,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         workdir = args.workdir or Path("runs") / config.name
         dataset = data.prepare(config, args.data, progress=config.train.progress)
         training.run(config, workdir, dataset, models)
+        if args.export:
+            checkpoint.export_weights(workdir, args.export, models)
+            print(f"python train.py: weights exported to {args.export}")
     except (ConfigError, data.DatasetError, CheckpointError) as err:
         print(f"{prog} {err}", file=sys.stderr)
         return 2

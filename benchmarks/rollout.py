@@ -1,121 +1,126 @@
-"""Rollout throughput: maps/s of ``wpn_jax.rollout.rollout`` on a batch of 64x64 maps.
+"""Single-shot kernels on the benchmark's 64x64 test maps: success against A*, throughput.
 
-    python benchmarks/rollout.py [--maps 1500] [--size 64] [--max-steps 128] [--repeats 3]
+    python benchmarks/rollout.py [--weights weights/mixed64] [--maps 1500] [--repeats 3]
 
-The batch is half uniform, half house maps from ``maps.generate`` (the paper's 64x64
-test mix), one query each, all in one rollout call. Two kernels:
+The maps are the generalized suite's unseen 64x64 set (``benchmark.generalized_sets``:
+uniform + house, 1,500, unreachable pairs kept, as the paper counts). Rows:
 
+- ``A*``: the exact search (``planners.get_planner("A*")``), the reference success;
+- ``view`` and ``map``: the trained kernels of ``--weights`` (``planners.kernel_planner``:
+  one greedy rollout, stuck rule 5 visits, at most 2 (H + W) steps);
 - ``towards-goal``: the hand-made ``rollout.towards_goal_step`` (features 8-9 only, so
-  XLA drops the ray casts: this row is the rollout's cost without them);
-- ``random LSTM``: a STAND-IN for the trained view kernel until it lands in
-  ``wpn_jax.models``: a 2-layer LSTM (12 inputs, hidden 8) and a linear layer to 8
-  logits with random weights, in plain jax.numpy below (no BatchNorm).
+  XLA drops the ray casts: the rollout's cost without them).
 
-Each kernel runs with the stuck rule (5 visits, the default) and without it (every map
-runs to ``--max-steps`` unless it reaches the goal). The scan always runs
-``--max-steps`` steps, so the two should take the same time.
-Compile + first call is reported separately; the timed number is the best of
-``--repeats`` calls with the same shapes (other work on the machine only slows it down).
+Success is also given per map kind, and as a fraction of A*'s. Times leave out
+compilation (the planners compile ahead of the timed part); the figure is the best of
+``--repeats`` calls (other work on the machine only slows a call down).
+
+A second table says how the learned kernels' rollouts fail: stopped by the stuck rule
+(and of those, how many were stopped while pushing into a blocked move: an obstacle,
+the map edge, or a diagonal refused for cutting a corner although its cell is free) or
+by the step bound.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from wpn_jax import maps, rollout
-
-HIDDEN = 8
-
-
-def lstm_params(key, inputs: int = 12, hidden: int = HIDDEN):
-    """Random weights of a 2-layer LSTM + linear head (the stand-in kernel)."""
-    k1, k2, k3 = jax.random.split(key, 3)
-
-    def layer(k, n_in):
-        w = jax.random.normal(k, (n_in + hidden, 4 * hidden)) / jnp.sqrt(n_in + hidden)
-        return {"w": w, "b": jnp.zeros(4 * hidden)}
-
-    head = jax.random.normal(k3, (hidden, 8)) / jnp.sqrt(hidden)
-    return {"l1": layer(k1, inputs), "l2": layer(k2, hidden), "head": head}
+from wpn_jax import benchmark, checkpoint, metrics, planners, rollout
+from wpn_jax.actions import DELTAS
+from wpn_jax.config import load_config
+from wpn_jax.models import kernel_policy
 
 
-def lstm_carry(batch: int):
-    return tuple(jnp.zeros((batch, HIDDEN)) for _ in range(4))  # h1, c1, h2, c2
+def benchmark_maps(num_maps: int) -> benchmark.QuerySet:
+    """The generalized suite's 64x64 set (its first ``num_maps`` maps: half of each kind
+    when num_maps is the suite's 1,500)."""
+    return benchmark.generalized_set(load_config("mixed64").eval, 64, num_maps)
 
 
-def _cell(p, x, h, c):
-    gates = jnp.concatenate([x, h], axis=1) @ p["w"] + p["b"]
-    i, f, g, o = jnp.split(gates, 4, axis=1)
-    c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
-    return jax.nn.sigmoid(o) * jnp.tanh(c), c
+def towards_goal_planner(grids, starts, goals) -> planners.PlannerOutput:
+    n, h, w = grids.shape
+    max_steps = 2 * (h + w)
+    rollout.precompile(rollout.towards_goal_step, None, None, grids, starts, goals,
+                       max_steps=max_steps)
+    began = time.perf_counter()
+    res = jax.block_until_ready(rollout.rollout(rollout.towards_goal_step, None, None, grids,
+                                                starts, goals, max_steps=max_steps))
+    reached = np.asarray(res.reached)
+    return planners.PlannerOutput(
+        success=reached, length=np.where(reached, rollout.path_lengths(res), np.inf),
+        final_cell=np.asarray(res.final), expanded=np.zeros(n, int),
+        generated=np.zeros(n, int), seconds=time.perf_counter() - began)
 
 
-def lstm_step(params, carry, feats):
-    """The stand-in kernel's step: (B, 12) features -> (B, 8) logits."""
-    h1, c1, h2, c2 = carry
-    h1, c1 = _cell(params["l1"], feats, h1, c1)
-    h2, c2 = _cell(params["l2"], h1, h2, c2)
-    return (h1, c1, h2, c2), h2 @ params["head"]
+def failure_modes(model, cae, query_set) -> dict:
+    """Shares of the queries by how the kernel's rollout ended (module docstring)."""
+    grids, starts, goals = query_set.grids, query_set.starts, query_set.goals
+    n, h, w = grids.shape
+    step_fn, params, carry = kernel_policy(model, grids, cae=cae)
+    res = rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=2 * (h + w))
+    stuck, steps = np.asarray(res.stuck), np.asarray(res.steps)
+    last = np.asarray(res.actions)[np.arange(n), np.maximum(steps - 1, 0)]
+    target = np.asarray(res.final) + DELTAS[last]
+    off = (target < 0).any(1) | (target[:, 0] >= h) | (target[:, 1] >= w)
+    inside = np.clip(target, 0, [h - 1, w - 1])
+    obstacle = ~off & grids[np.arange(n), inside[:, 0], inside[:, 1]]
+    refused = stuck & (np.asarray(res.trace)[np.arange(n), steps]
+                       == np.asarray(res.trace)[np.arange(n), np.maximum(steps - 1, 0)]).all(1)
+    return {"stuck": stuck.mean(), "stuck on a blocked move": refused.mean(),
+            "of which obstacle": (refused & obstacle).mean(),
+            "of which map edge": (refused & off).mean(),
+            "of which corner cut": (refused & ~obstacle & ~off).mean(),
+            "step bound": (~stuck & ~np.asarray(res.reached)).mean()}
 
 
-def make_batch(num_maps: int, size: int):
-    half = num_maps // 2
-    parts = [maps.generate(jax.random.key(1), "uniform", size, size, half),
-             maps.generate(jax.random.key(2), "house", size, size, num_maps - half)]
-    return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
-
-
-def time_rollout(step_fn, params, carry, batch, max_steps, stuck_visits, repeats):
-    """(first-call seconds, best seconds, result)."""
-    def call():
-        res = rollout.rollout(step_fn, params, carry, batch.grid, batch.start, batch.goal,
-                              max_steps=max_steps, stuck_visits=stuck_visits)
-        return jax.block_until_ready(res)
-
-    started = time.perf_counter()
-    res = call()
-    first = time.perf_counter() - started
-    best = float("inf")
-    for _ in range(repeats):
-        started = time.perf_counter()
-        call()
-        best = min(best, time.perf_counter() - started)
-    return first, best, res
+def best_of(planner, query_set, repeats: int) -> planners.PlannerOutput:
+    outs = [planner(query_set.grids, query_set.starts, query_set.goals)
+            for _ in range(repeats)]
+    return min(outs, key=lambda o: o.seconds)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", type=Path, default=checkpoint.WEIGHTS_DIR / "mixed64")
     parser.add_argument("--maps", type=int, default=1500)
-    parser.add_argument("--size", type=int, default=64)
-    parser.add_argument("--max-steps", type=int, default=None, help="default: 2 x size")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    max_steps = args.max_steps or 2 * args.size
-    batch = make_batch(args.maps, args.size)
-    print(f"{args.maps} maps {args.size}x{args.size} (uniform + house), max_steps "
-          f"{max_steps}, best of {args.repeats}, jax {jax.__version__} on "
-          f"{jax.devices()[0].device_kind}, {np.mean(batch.connected):.1%} connected\n")
-    print("| kernel | stuck rule | maps/s | map-steps/s | s per call | first call (s) "
-          "| reached | stuck | mean steps |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    kernels = [("towards-goal", rollout.towards_goal_step, None, None),
-               ("random LSTM (stand-in)", lstm_step, lstm_params(jax.random.key(0)),
-                lstm_carry(args.maps))]
-    for name, step_fn, params, carry in kernels:
-        for stuck_visits in (5, max_steps + 2):
-            first, best, res = time_rollout(step_fn, params, carry, batch, max_steps,
-                                            stuck_visits, args.repeats)
-            steps = np.asarray(res.steps)
-            rule = "5 visits" if stuck_visits == 5 else "off"
-            print(f"| {name} | {rule} | {args.maps / best:,.0f} | "
-                  f"{steps.sum() / best:,.0f} | {best:.3f} | {first:.2f} | "
-                  f"{np.mean(res.reached):.1%} | {np.mean(res.stuck):.1%} | "
-                  f"{steps.mean():.1f} |", flush=True)
+    query_set = benchmark_maps(args.maps)
+    kinds = np.repeat(["uniform", "house"], -(-args.maps // 2))[:args.maps]
+    kernels, config = checkpoint.load_kernels(args.weights)
+    print(f"{args.maps} unseen 64x64 maps (uniform + house, {query_set.connected.mean():.1%} "
+          f"connected), weights {args.weights} (config {config.name}), best of "
+          f"{args.repeats}, jax {jax.__version__} on {jax.devices()[0].device_kind}\n")
+    print("| planner | success | % of A*'s | uniform | house | path excess % | maps/s "
+          "| s per call |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    runs = {"A*": planners.get_planner("A*")}
+    runs.update({name: planners.get_planner(name, kernels)
+                 for name in ("view", "map") if name in kernels})
+    runs["towards-goal"] = towards_goal_planner
+    reference = None
+    for name, planner in runs.items():
+        out = best_of(planner, query_set, args.repeats)
+        reference = reference or out
+        rate = metrics.success_rate(out.success)
+        excess = metrics.path_excess_pct(out.length, reference.length, out.success)
+        per_kind = [metrics.success_rate(out.success[kinds == k]) for k in ("uniform", "house")]
+        print(f"| {name} | {rate:.2f} | {rate / metrics.success_rate(reference.success):.1%} | "
+              f"{per_kind[0]:.2f} | {per_kind[1]:.2f} | {excess:.2f} | "
+              f"{args.maps / out.seconds:,.0f} | {out.seconds:.3f} |", flush=True)
+    print("\nHow the kernels' rollouts end (shares of all queries):\n")
+    modes = {name: failure_modes(kernels[name], kernels["cae"] if name == "map" else None,
+                                 query_set) for name in ("view", "map") if name in kernels}
+    columns = list(next(iter(modes.values())))
+    print("| kernel | " + " | ".join(columns) + " |")
+    print("|---|" + "---:|" * len(columns))
+    for name, shares in modes.items():
+        print(f"| {name} | " + " | ".join(f"{100 * v:.1f}%" for v in shares.values()) + " |")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,10 @@ demonstration datasets (``config.data``, made by ``python -m wpn_jax.data``)."""
 
 import ml_collections
 
-# Planners that need no trained weights; learned planners join as their issues land.
+# Planners that need no trained weights, and the single-shot learned ones (configs with
+# shipped weights, weights/<name>, evaluate them by default).
 CLASSIC_PLANNERS = ("A*", "Dijkstra", "WA*-1.5", "WA*-2", "WA*-5", "GBFS")
+KERNEL_PLANNERS = ("view", "map")
 
 
 def eval_config() -> ml_collections.ConfigDict:
@@ -20,6 +22,15 @@ def eval_config() -> ml_collections.ConfigDict:
     c.large_maps = ("street/Berlin_0_512", "random/random512-10-0", "room/8room_000",
                     "maze/maze512-1-0", "dao/arena2")
     c.large_queries_per_map = 6
+    # Learned planners. Single-shot rollouts (view, map, bagging) stop after
+    # steps_per_side * (H + W) steps at most; WPN's global kernel rolls out wpn_max_it
+    # steps per waypoint (the paper: 10 for the bag), WPN-view / WPN-map wpn_kernel_max_it
+    # (the paper: 20). The bag: the view and map kernels of these configs' shipped weights
+    # (weights/<name>), in this order (ties go to the earliest).
+    c.steps_per_side = 2.0
+    c.wpn_max_it = 10
+    c.wpn_kernel_max_it = 20
+    c.bag = ("mixed64", "house64", "uniform64", "block64")
     # --quick: every suite at this many maps per size / queries per large map.
     c.quick_maps_per_size = 60
     c.quick_large_queries_per_map = 1
@@ -65,6 +76,13 @@ def train_config(**overrides) -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.batch_size = 50
     c.learning_rate = 0.01
+    # Not in the paper: at a constant 0.01 the mixed64 view kernel's validation accuracy
+    # fell from 0.86 to 0.52 in one epoch (epoch 58 of 100) and was back only to 0.72 by
+    # epoch 74. Hence gradient clipping and a cosine decay of the rate over the epochs;
+    # house64 then ran smoothly, but the shipped mixed64 view kernel still lost 0.08 in its
+    # last 4 epochs (configs/mixed64.py). ("constant", grad_clip_norm=0: the paper's Adam.)
+    c.grad_clip_norm = 1.0
+    c.lr_schedule = "cosine"
     c.view_epochs = 100
     c.map_epochs = 50
     c.hidden_size = 8

@@ -5,7 +5,11 @@ Make its dataset:
     python -m wpn_jax.data --config block64
 Train the CAE, the view and the map kernel (workdir runs/block64; rerun to resume):
     python train.py --config block64
-Evaluate (classic planners until the learned kernels land):
+The shipped weights (weights/block64) hold the view kernel only, a member of WPN's bag
+(configs/_common.py, eval.bag), trained with
+    python train.py --config block64 --models view --export weights/block64
+(2026-12-13, 2 cores under load: 100 epochs, 11 min, validation accuracy 0.952).
+Evaluate (the classic planners; add --planner view for the shipped kernel):
     python eval.py --config block64 --suite generalized
 """
 

@@ -5,7 +5,11 @@ Make its dataset:
     python -m wpn_jax.data --config uniform64
 Train the CAE, the view and the map kernel (workdir runs/uniform64; rerun to resume):
     python train.py --config uniform64
-Evaluate (classic planners until the learned kernels land):
+The shipped weights (weights/uniform64) hold the view kernel only, a member of WPN's bag
+(configs/_common.py, eval.bag), trained with
+    python train.py --config uniform64 --models view --export weights/uniform64
+(2026-12-13, 2 cores under load: 100 epochs, 11 min, validation accuracy 0.888).
+Evaluate (the classic planners; add --planner view for the shipped kernel):
     python eval.py --config uniform64 --suite generalized
 """
 

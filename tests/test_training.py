@@ -1,44 +1,29 @@
 """train.py end to end on the smoke config: logs, checkpoints, resume, bad checkpoints;
 and the CAE's latent carries the map."""
 
-import importlib.util
 import json
+import os
 import shutil
-from pathlib import Path
+import signal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import train_script
 from flax import nnx
 
 from wpn_jax import data, maps, training
-from wpn_jax.checkpoint import CheckpointError, ModelCheckpoints, load_kernels
+from wpn_jax.checkpoint import CheckpointError, ModelCheckpoints, export_weights, load_kernels
 from wpn_jax.config import load_config
-
-ROOT = Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
-train_script = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train_script)
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    """The smoke config's dataset and one uninterrupted train.py run."""
-    root = tmp_path_factory.mktemp("train")
-    dataset_dir, workdir = root / "dataset", root / "full"
-    data.prepare(load_config("smoke"), dataset_dir, progress=False)
-    assert train_script.main(["--config", "smoke", "--workdir", str(workdir),
-                              "--data", str(dataset_dir)]) == 0
-    return root, dataset_dir, workdir
 
 
 def _params(model):
     return jax.tree.leaves(nnx.state(model))
 
 
-def test_smoke_trains_end_to_end(run):
-    _, dataset_dir, workdir = run
+def test_smoke_trains_end_to_end(smoke_run):
+    _, dataset_dir, workdir = smoke_run
     config = load_config("smoke")
     rows = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
     expected = [("cae", e) for e in (1, 2)] + [("view", e) for e in (1, 2)] + [
@@ -61,8 +46,8 @@ def test_smoke_trains_end_to_end(run):
         config.train.to_dict())
 
 
-def test_checkpoint_round_trips(run, tmp_path):
-    _, _, workdir = run
+def test_checkpoint_round_trips(smoke_run, tmp_path):
+    _, _, workdir = smoke_run
     config = load_config("smoke")
     view = load_kernels(workdir, ["view"])[0]["view"]
     _, params, stats = nnx.split(view, nnx.Param, nnx.BatchStat)
@@ -77,8 +62,8 @@ def test_checkpoint_round_trips(run, tmp_path):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_resume_after_interruption_gives_the_same_parameters(run, capsys):
-    root, dataset_dir, full = run
+def test_resume_after_interruption_gives_the_same_parameters(smoke_run, capsys):
+    root, dataset_dir, full = smoke_run
     workdir = root / "resumed"
     args = ["--config", "smoke", "--workdir", str(workdir), "--data", str(dataset_dir),
             "--models", "view"]
@@ -98,8 +83,8 @@ def test_resume_after_interruption_gives_the_same_parameters(run, capsys):
     assert view_rows(workdir) == view_rows(full)
 
 
-def test_checkpoint_of_another_config_lists_the_fields(run, capsys):
-    _, dataset_dir, workdir = run
+def test_checkpoint_of_another_config_lists_the_fields(smoke_run, capsys):
+    _, dataset_dir, workdir = smoke_run
     config = load_config("smoke", ["train.hidden_size=4", "data.seed=3"])
     with pytest.raises(CheckpointError, match=r"data.seed: 0 saved, 3 now.*train.hidden_size"):
         training.run(config, workdir, data.Dataset.open(dataset_dir))
@@ -108,8 +93,8 @@ def test_checkpoint_of_another_config_lists_the_fields(run, capsys):
     assert "train.hidden_size: 8 saved, 4 now" in capsys.readouterr().err
 
 
-def test_corrupt_checkpoint_is_a_clear_error(run, tmp_path):
-    _, _, workdir = run
+def test_corrupt_checkpoint_is_a_clear_error(smoke_run, tmp_path):
+    _, _, workdir = smoke_run
     broken = tmp_path / "broken"
     shutil.copytree(workdir, broken)
     step_dir = broken / "checkpoints" / "view" / str(
@@ -147,3 +132,53 @@ def test_latent_carries_the_map():
     model_mse = float(((recon - val_x) ** 2).mean())
     mean_mse = float(((train_x.mean(0) - val_x) ** 2).mean())
     assert model_mse < 0.85 * mean_mse, (model_mse, mean_mse)
+
+
+def test_exported_weights_load_as_the_run_and_are_small(smoke_run):
+    root, _, workdir = smoke_run
+    dest = root / "weights"
+    shipped, config = load_kernels(dest)
+    trained, _ = load_kernels(workdir)
+    assert config.name == "smoke" and set(shipped) == {"cae", "view", "map"}
+    for name in shipped:
+        for a, b in zip(_params(shipped[name]), _params(trained[name]), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert (dest / "metrics.jsonl").read_text() == (workdir / "metrics.jsonl").read_text()
+    # No optimizer state: smaller than one training checkpoint of the CAE.
+    def size(d):
+        return sum(p.stat().st_size for p in d.rglob("*") if p.is_file())
+    cae_checkpoint = max((workdir / "checkpoints" / "cae").iterdir(), key=lambda p: p.name)
+    assert size(dest / "cae") < size(cae_checkpoint)
+
+
+def test_export_refuses_an_unfinished_model(smoke_run, tmp_path, capsys):
+    root, dataset_dir, _ = smoke_run
+    workdir = root / "unfinished"
+    args = ["--config", "smoke", "--workdir", str(workdir), "--data", str(dataset_dir),
+            "--models", "view"]
+    assert train_script.main(args + ["--config.train.stop_after_steps=2"]) == 130
+    with pytest.raises(CheckpointError, match="view has not finished training"):
+        export_weights(workdir, tmp_path / "out", ["view"])
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(CheckpointError, match="not a training run or exported weights"):
+        load_kernels(tmp_path)
+
+
+def test_ctrl_c_during_a_save_waits_for_it(tmp_path, monkeypatch):
+    """SIGINT arriving while orbax writes: the save completes, then KeyboardInterrupt."""
+    config = load_config("smoke")
+    state = training.make_train(config, "view").init()
+    ckpt = ModelCheckpoints(tmp_path, "view")
+    real_save = ckpt.manager.save
+
+    def save_interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real_save(*args, **kwargs)
+
+    monkeypatch.setattr(ckpt.manager, "save", save_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt.save(3, state, {"epoch": 0, "batch": 3, "step": 3, "done": False})
+    assert ckpt.latest_step() == 3
+    _, meta = ckpt.restore(state)
+    ckpt.close()
+    assert meta["batch"] == 3

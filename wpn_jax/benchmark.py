@@ -40,18 +40,23 @@ class QuerySet:
 
 def generalized_sets(config, quick: bool = False) -> Iterator[QuerySet]:
     """Unseen maps of every test kind, equally many of each, per size."""
-    key = jax.random.key(config.seed)
-    for size_index, (size, count) in enumerate(zip(config.sizes, config.maps_per_size,
-                                                   strict=True)):
-        count = config.quick_maps_per_size if quick else count
-        per_kind = -(-count // len(config.test_kinds))
-        batches = [maps.generate(jax.random.fold_in(key, 100 * size_index + k), kind,
-                                 size, size, per_kind)
-                   for k, kind in enumerate(config.test_kinds)]
-        cat = {f: np.concatenate([np.asarray(getattr(b, f)) for b in batches])[:count]
-               for f in ("grid", "start", "goal", "connected")}
-        yield QuerySet("generalized", f"{size}x{size}", cat["grid"], cat["start"],
-                       cat["goal"], None, cat["connected"])
+    for size, count in zip(config.sizes, config.maps_per_size, strict=True):
+        yield generalized_set(config, size, config.quick_maps_per_size if quick else count)
+
+
+def generalized_set(config, size: int, count: int) -> QuerySet:
+    """The generalized suite's ``size`` x ``size`` set, its first ``count`` maps (kinds in
+    ``config.test_kinds`` order, ceil(count / kinds) each): the benchmarks' test maps."""
+    if size not in config.sizes:
+        raise ValueError(f"size {size} is not one of the suite's sizes {tuple(config.sizes)}")
+    key, size_index = jax.random.key(config.seed), list(config.sizes).index(size)
+    per_kind = -(-count // len(config.test_kinds))
+    batches = [maps.generate(jax.random.fold_in(key, 100 * size_index + k), kind, size, size,
+                             per_kind) for k, kind in enumerate(config.test_kinds)]
+    cat = {f: np.concatenate([np.asarray(getattr(b, f)) for b in batches])[:count]
+           for f in ("grid", "start", "goal", "connected")}
+    return QuerySet("generalized", f"{size}x{size}", cat["grid"], cat["start"], cat["goal"],
+                    None, cat["connected"])
 
 
 def large_sets(config, quick: bool = False, data_dir: Path = DATA_DIR) -> Iterator[QuerySet]:
@@ -98,11 +103,11 @@ def summarise(query_set: QuerySet, planner: str, out: planners.PlannerOutput,
 
 
 def run_suite(suite: str, config, planner_names, quick: bool = False,
-              figures_dir: Path | None = None) -> list[dict]:
+              figures_dir: Path | None = None, kernels: dict | None = None) -> list[dict]:
     """Every planner on every query set of ``suite``; a progress bar over the runs; a
-    figure per query set in ``figures_dir`` when given."""
-    for name in planner_names:
-        planners.get_planner(name)  # fail on a bad name before any work
+    figure per query set in ``figures_dir`` when given. Learned planners are built from
+    ``kernels`` (``checkpoint.load_kernels``) with the options in ``config``."""
+    built = {name: planners.get_planner(name, kernels, config) for name in planner_names}
     rows = []
     sets = list(query_sets(suite, config, quick))
     with tqdm(total=len(sets) * len(planner_names), desc=suite, unit="run") as bar:
@@ -110,12 +115,12 @@ def run_suite(suite: str, config, planner_names, quick: bool = False,
             outputs = {}
             if query_set.optimal_length is None:
                 # The exact A* (checked against Moving AI and scipy oracles) gives the optimum.
-                outputs["A*"] = run_planner("A*", query_set)
+                outputs["A*"] = run_planner(planners.get_planner("A*"), query_set)
             optimal = (query_set.optimal_length if query_set.optimal_length is not None
                        else outputs["A*"].length)
             for name in planner_names:
                 bar.set_postfix_str(f"{query_set.name} {name}")
-                out = outputs.get(name) or run_planner(name, query_set)
+                out = outputs.get(name) or run_planner(built[name], query_set)
                 rows.append(summarise(query_set, name, out, optimal))
                 bar.update()
             if figures_dir is not None:
@@ -125,9 +130,9 @@ def run_suite(suite: str, config, planner_names, quick: bool = False,
     return rows
 
 
-def run_planner(name: str, query_set: QuerySet) -> planners.PlannerOutput:
-    """The planner ``name`` on every query of a set."""
-    return planners.get_planner(name)(query_set.grids, query_set.starts, query_set.goals)
+def run_planner(planner: planners.Planner, query_set: QuerySet) -> planners.PlannerOutput:
+    """A planner on every query of a set."""
+    return planner(query_set.grids, query_set.starts, query_set.goals)
 
 
 TABLE_COLUMNS = ("maps", "planner", "queries", "success_rate", "path_excess_pct",

@@ -5,11 +5,21 @@ A workdir holds ``config.json`` (the experiment config) and ``checkpoints/<model
 complete, so a half-written checkpoint is never listed or loaded). Each checkpoint has
 ``state`` (parameters, BatchNorm statistics, optimizer state, epoch sums) and ``meta``
 (epoch, batch within the epoch, step, done).
+
+Shipped weights (``weights/<config>/``, made by :func:`export_weights`) keep what
+evaluation needs: ``config.json``, one orbax directory per model with its parameters and
+BatchNorm statistics only (a third of a training checkpoint: no Adam moments), and the
+run's ``metrics.jsonl`` and training-curve PNGs. :func:`load_kernels` reads either kind.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import shutil
+import signal
+import tempfile
+import threading
 from pathlib import Path
 
 import jax
@@ -26,6 +36,10 @@ CONFIG_FILE = "config.json"
 IGNORED = ("name", "eval", "train.cae_epochs", "train.view_epochs", "train.map_epochs",
            "train.checkpoint_every_steps", "train.stop_after_steps", "train.progress")
 MODELS = ("cae", "view", "map")
+# The shipped weights of config NAME live in WEIGHTS_DIR / NAME (eval.py's default).
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+# Copied beside exported weights: how they were trained.
+RUN_RECORDS = ("metrics.jsonl", "curves_cae.png", "curves_view.png", "curves_map.png")
 
 
 class CheckpointError(WpnError, ValueError):
@@ -83,6 +97,24 @@ def load_config(workdir: Path) -> ml_collections.ConfigDict:
         raise CheckpointError(f"{path}: cannot read the run's config ({err})") from None
 
 
+@contextlib.contextmanager
+def deferred_interrupts():
+    """Hold Ctrl-C (SIGINT) back until the block ends, then raise KeyboardInterrupt: a
+    KeyboardInterrupt inside an orbax save left a training run hung, its step directory
+    half-written. Other threads cannot set handlers and get the block as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda *_: received.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
+
+
 class ModelCheckpoints:
     """The checkpoints of one model in ``workdir/checkpoints/<name>`` (last two kept)."""
 
@@ -96,11 +128,13 @@ class ModelCheckpoints:
         return self.manager.latest_step()
 
     def save(self, step: int, state, meta: dict) -> None:
-        if step in self.manager.all_steps():
-            self.manager.delete(step)  # e.g. an epoch end right after a periodic save
-        self.manager.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)), force=True)
-        self.manager.wait_until_finished()
+        """Save and wait; Ctrl-C during the save takes effect after it."""
+        with deferred_interrupts():
+            if step in self.manager.all_steps():
+                self.manager.delete(step)  # e.g. an epoch end right after a periodic save
+            self.manager.save(step, args=ocp.args.Composite(
+                state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)), force=True)
+            self.manager.wait_until_finished()
 
     def restore(self, like, step: int | None = None):
         """(state, meta) of ``step`` (default: the latest), shaped like ``like``."""
@@ -127,29 +161,104 @@ class ModelCheckpoints:
         self.manager.close()
 
 
-def load_kernels(workdir, models=MODELS):
-    """({name: trained model} for the models with a checkpoint, config) of a workdir.
-
-    Models are in eval use: call them with ``train=False`` (the default).
-    """
+def _abstract_model(config, name: str):
+    """(graphdef, abstract params, abstract BatchNorm statistics) of a config's model:
+    traced, not run, so no initialiser is compiled just to be overwritten."""
     from wpn_jax import training
 
-    workdir = Path(workdir)
-    config = load_config(workdir)
+    return nnx.split(nnx.eval_shape(lambda: training.create_model(config, name)),
+                     nnx.Param, nnx.BatchStat)
+
+
+def _restore_run_model(workdir: Path, config, name: str):
+    """(model, meta) from the last training checkpoint of ``name``; None if it has none."""
+    from wpn_jax import training
+
+    ckpt = ModelCheckpoints(workdir, name)
+    try:
+        if ckpt.latest_step() is None:
+            return None
+        graphdef, params, stats = _abstract_model(config, name)
+        like = jax.eval_shape(lambda p, s: training.init_state_like(config, name, p, s),
+                              params, stats)
+        state, meta = ckpt.restore(like)
+        return nnx.merge(graphdef, state["params"], state["batch_stats"]), meta
+    finally:
+        ckpt.close()
+
+
+def _restore_exported_model(directory: Path, config, name: str):
+    """The model saved by :func:`export_weights` in ``directory / name``."""
+    graphdef, params, stats = _abstract_model(config, name)
+    like = jax.tree.map(ocp.utils.to_shape_dtype_struct,
+                        {"params": params, "batch_stats": stats})
+    path = (directory / name).resolve()
+    try:
+        state = ocp.StandardCheckpointer().restore(path, like)
+    except Exception as err:  # orbax raises many types for a damaged directory
+        raise CheckpointError(f"{path}: corrupt or incompatible weights "
+                              f"({type(err).__name__}: {str(err)[:300]})") from None
+    return nnx.merge(graphdef, state["params"], state["batch_stats"])
+
+
+def is_run_dir(path) -> bool:
+    """A training workdir (else, exported weights)."""
+    return (Path(path) / "checkpoints").is_dir()
+
+
+def load_kernels(path, models=MODELS):
+    """({name: trained model} for the models saved, config) of a training workdir or of
+    exported weights (``weights/<config>``). Models are in eval use: call them with
+    ``train=False`` (the default)."""
+    path = Path(path)
+    if not (path / CONFIG_FILE).exists():
+        raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a training run or exported "
+                              "weights (python train.py --config NAME trains one)")
+    config = load_config(path)
     out = {}
     for name in models:
-        ckpt = ModelCheckpoints(workdir, name)
-        try:
-            if ckpt.latest_step() is None:
-                continue
-            # Traced, not run: no initialiser is compiled just to be overwritten.
-            abstract = nnx.eval_shape(lambda n=name: training.create_model(config, n))
-            graphdef, params, stats = nnx.split(abstract, nnx.Param, nnx.BatchStat)
-            like = jax.eval_shape(lambda n=name, p=params, s=stats:
-                                  training.init_state_like(config, n, p, s))
-            state, _ = ckpt.restore(like)
-            model = nnx.merge(graphdef, state["params"], state["batch_stats"])
-            out[name] = model
-        finally:
-            ckpt.close()
+        if is_run_dir(path):
+            restored = _restore_run_model(path, config, name)
+            if restored is not None:
+                out[name] = restored[0]
+        elif (path / name).is_dir():
+            out[name] = _restore_exported_model(path, config, name)
     return out, config
+
+
+def export_weights(workdir, dest, models=MODELS) -> Path:
+    """Write the finished models of training run ``workdir`` to ``dest`` (parameters and
+    BatchNorm statistics, the config, the run's records). ``dest`` appears whole or not
+    at all: it is written beside and renamed. Raises CheckpointError for a model that has
+    not finished training."""
+    workdir, dest = Path(workdir), Path(dest)
+    config = load_config(workdir)
+    trained = {}
+    for name in models:
+        restored = _restore_run_model(workdir, config, name)
+        if restored is None or not restored[1]["done"]:
+            meta = restored[1] if restored else None
+            state = ("no checkpoint" if meta is None else
+                     f"stopped in epoch {meta['epoch'] + 1}, step {meta['step']}")
+            raise CheckpointError(f"{workdir}: model {name} has not finished training "
+                                  f"({state}); rerun python train.py to finish it")
+        trained[name] = restored[0]
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
+    try:
+        checkpointer = ocp.StandardCheckpointer()
+        for name, model in trained.items():
+            _, params, stats = nnx.split(model, nnx.Param, nnx.BatchStat)
+            checkpointer.save((tmp / name).resolve(), {"params": params, "batch_stats": stats})
+        checkpointer.wait_until_finished()
+        shutil.copy(workdir / CONFIG_FILE, tmp / CONFIG_FILE)
+        for record in RUN_RECORDS:
+            if (workdir / record).exists():
+                shutil.copy(workdir / record, tmp / record)
+        if dest.exists():
+            shutil.rmtree(dest)
+        tmp.rename(dest)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return dest

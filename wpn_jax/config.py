@@ -25,6 +25,15 @@ def known_configs(configs_dir: Path = CONFIGS_DIR) -> list[str]:
                   if not p.stem.startswith("_") and "def get_config" in p.read_text())
 
 
+def shared_eval_config(configs_dir: Path = CONFIGS_DIR) -> ml_collections.ConfigDict:
+    """The evaluation section every experiment config starts from (configs/_common.py)."""
+    spec = importlib.util.spec_from_file_location("wpn_jax_configs._common",
+                                                  configs_dir / "_common.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.eval_config()
+
+
 def load_config(name: str, overrides: list[str] = (),
                 configs_dir: Path = CONFIGS_DIR) -> ml_collections.ConfigDict:
     """The config ``name`` with ``overrides`` (``"a.b=value"`` strings) applied."""

@@ -2,7 +2,10 @@
 
 A planner takes a batch of maps, starts and goals and returns a :class:`PlannerOutput`.
 ``grids`` is (N, H, W) or one (H, W) map shared by all N queries; starts and goals are
-(N, 2) (row, col). Learned planners register here as they land.
+(N, 2) (row, col). Classic searches need nothing else; learned planners are built
+from trained models (``checkpoint.load_kernels``) by a factory registered in ``LEARNED``.
+A planner's ``seconds`` leave out JAX compilation (done ahead of the timed part):
+compiling is once per shape, planning is per query.
 """
 
 from __future__ import annotations
@@ -12,9 +15,12 @@ import functools
 import time
 from collections.abc import Callable
 
+import jax
 import numpy as np
 
-from wpn_jax import astar
+from wpn_jax import astar, rollout
+from wpn_jax.models import kernel_policy
+from wpn_jax.models.cae import precompile_encode
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +67,124 @@ PLANNERS: dict[str, Planner] = {
 }
 
 
-def get_planner(name: str) -> Planner:
-    """The planner registered as ``name``; an unknown name lists the known ones."""
-    if name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; known planners: {', '.join(PLANNERS)}")
-    return PLANNERS[name]
+def as_query_batch(grids, starts, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, H, W) bool grids (a shared (H, W) map repeated), (N, 2) starts and goals."""
+    starts, goals = np.asarray(starts), np.asarray(goals)
+    grids = np.asarray(grids, bool)
+    if grids.ndim == 2:
+        grids = np.broadcast_to(grids, (len(starts), *grids.shape))
+    return grids, starts, goals
+
+
+def distinct_cells(traces: np.ndarray, width: int) -> np.ndarray:
+    """(N,) number of distinct cells in each (N, T, 2) trace of (row, col) cells."""
+    flat = np.sort(traces[..., 0].astype(np.int64) * width + traces[..., 1], axis=1)
+    return 1 + (np.diff(flat, axis=1) != 0).sum(axis=1)
+
+
+def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:
+    """A view kernel (``cae`` None) or map kernel rolled out once from start towards goal
+    (the paper's single-shot "view" and "map" planners). The rollout stops at the goal,
+    on the stuck rule or after ``steps_per_side * (H + W)`` steps. Searched cells are
+    the distinct cells the agent visited (a rollout searches nothing else)."""
+
+    def plan(grids, starts, goals) -> PlannerOutput:
+        grids, starts, goals = as_query_batch(grids, starts, goals)
+        n, h, w = grids.shape
+        max_steps = max(1, int(steps_per_side * (h + w)))
+        if cae is not None:
+            precompile_encode(cae, n)
+        began = time.perf_counter()
+        step_fn, params, carry = kernel_policy(model, grids, cae=cae)
+        jax.block_until_ready(carry)
+        seconds = time.perf_counter() - began
+        rollout.precompile(step_fn, params, carry, grids, starts, goals, max_steps=max_steps)
+        began = time.perf_counter()
+        result = jax.block_until_ready(
+            rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=max_steps))
+        seconds += time.perf_counter() - began
+        reached = np.asarray(result.reached)
+        searched = distinct_cells(np.asarray(result.trace), w)
+        return PlannerOutput(success=reached,
+                             length=np.where(reached, rollout.path_lengths(result), np.inf),
+                             final_cell=np.asarray(result.final), expanded=searched,
+                             generated=searched, seconds=seconds)
+
+    return plan
+
+
+def _needs(kernels: dict, *names: str):
+    missing = [n for n in names if n not in kernels]
+    if missing:
+        raise ValueError(f"the trained weights given have no {' or '.join(missing)} model "
+                         f"(they hold: {', '.join(kernels) or 'none'})")
+    return [kernels[n] for n in names]
+
+
+def _view(kernels):
+    from wpn_jax import wpn
+
+    return wpn.view_kernel(*_needs(kernels, "view"))
+
+
+def _map(kernels):
+    from wpn_jax import wpn
+
+    return wpn.map_kernel(*_needs(kernels, "map", "cae"))
+
+
+def _bag(kernels):
+    """The view kernel, and the map kernel where there is one, of every weight set in
+    ``kernels["bag"]`` (default: the evaluated config's own), in that order."""
+    from wpn_jax import wpn
+
+    sets = kernels.get("bag") or [kernels]
+    return wpn.bag([k for models in sets
+                    for k in (_view(models), *([_map(models)] if "map" in models else []))])
+
+
+def _wpn(global_kernel, max_it):
+    from wpn_jax import wpn
+
+    return wpn.make_planner(global_kernel, max_it)
+
+
+def _bagging(global_kernel, steps_per_side):
+    from wpn_jax import wpn
+
+    return wpn.make_bagging_planner(global_kernel, steps_per_side=steps_per_side)
+
+
+# Learned planners: name -> factory(kernels, options) -> Planner. ``kernels`` holds the
+# trained models of one config ({"cae", "view", "map"}, checkpoint.load_kernels) and, for
+# the bags, "bag": a list of such dicts; ``options`` is the config's ``eval`` section.
+LEARNED: dict[str, Callable[[dict, object], Planner]] = {
+    "view": lambda k, o: kernel_planner(*_needs(k, "view"), steps_per_side=o.steps_per_side),
+    "map": lambda k, o: kernel_planner(*_needs(k, "map", "cae"),
+                                       steps_per_side=o.steps_per_side),
+    "bagging": lambda k, o: _bagging(_bag(k), o.steps_per_side),
+    "WPN": lambda k, o: _wpn(_bag(k), o.wpn_max_it),
+    "WPN-view": lambda k, o: _wpn(_view(k), o.wpn_kernel_max_it),
+    "WPN-map": lambda k, o: _wpn(_map(k), o.wpn_kernel_max_it),
+}
+
+
+def get_planner(name: str, kernels: dict | None = None, options=None) -> Planner:
+    """The planner registered as ``name``; learned ones are built from ``kernels`` (the
+    models of ``checkpoint.load_kernels``) with ``options`` (a config's ``eval`` section;
+    default: the shared defaults). An unknown name lists the known ones."""
+    if name in PLANNERS:
+        return PLANNERS[name]
+    if name in LEARNED:
+        if kernels is None:
+            raise ValueError(f"planner {name!r} is learned: it needs trained weights")
+        return LEARNED[name](kernels, options or default_options())
+    raise ValueError(f"unknown planner {name!r}; known planners: "
+                     f"{', '.join([*PLANNERS, *LEARNED])}")
+
+
+def default_options():
+    """The learned planners' options of the shared eval config (configs/_common.py)."""
+    from wpn_jax.config import shared_eval_config
+
+    return shared_eval_config()

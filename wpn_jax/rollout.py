@@ -180,7 +180,9 @@ def _check_int(name: str, value, minimum: int) -> int:
     return int(value)
 
 
-def _check_cells(name: str, cells, grids: np.ndarray) -> np.ndarray:
+def check_cells(name: str, cells, grids: np.ndarray) -> np.ndarray:
+    """``cells`` as an (N, 2) integer array, each inside and free on its map of ``grids``
+    (N, H, W); else PlanningInputError naming the map, ``name`` (plural) and the cell."""
     arr = np.asarray(cells)
     num_maps, height, width = grids.shape
     if arr.shape != (num_maps, 2) or not np.issubdtype(arr.dtype, np.integer):
@@ -207,8 +209,8 @@ def _check_inputs(carry, grids, starts, goals, known) -> None:
     if known is not None and np.shape(known) != grid_arr.shape:
         raise PlanningInputError(f"known must have the grids' shape {grid_arr.shape}, got "
                                  f"{np.shape(known)}")
-    _check_cells("starts", starts, grid_arr)
-    _check_cells("goals", goals, grid_arr)
+    check_cells("starts", starts, grid_arr)
+    check_cells("goals", goals, grid_arr)
     for path, leaf in jax.tree_util.tree_leaves_with_path(carry):
         if np.ndim(leaf) < 1 or np.shape(leaf)[0] != grid_arr.shape[0]:
             raise PlanningInputError(
@@ -229,15 +231,33 @@ def rollout(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
     ``stuck_visits >= 2``; pass more than ``max_steps + 1`` to switch the rule off.
     Raises PlanningInputError for bad input. Jitted: one compile per shape and statics.
     """
+    return _rollout_jit(**_prepared(step_fn, params, carry, grids, starts, goals, known,
+                                    max_steps, stuck_visits, ray_cap, dist_cap,
+                                    block_unknown_moves))
+
+
+def precompile(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
+               max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
+               dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False) -> None:
+    """Compile :func:`rollout` for these arguments without running it, so that a planner
+    can time its rollout apart from the compilation (the next ``rollout`` call with the
+    same shapes finds the program in jit's cache)."""
+    _rollout_jit.lower(**_prepared(step_fn, params, carry, grids, starts, goals, known,
+                                   max_steps, stuck_visits, ray_cap, dist_cap,
+                                   block_unknown_moves)).compile()
+
+
+def _prepared(step_fn, params, carry, grids, starts, goals, known, max_steps, stuck_visits,
+              ray_cap, dist_cap, block_unknown_moves) -> dict:
+    """The checked arguments of the jitted rollout, every one by keyword and the statics
+    normalised: jit keys its cache on how they are passed."""
     max_steps = _check_int("max_steps", max_steps, 1)
     stuck_visits = _check_int("stuck_visits", stuck_visits, 2)
     _check_inputs(carry, grids, starts, goals, known)
-    # Every static argument by keyword: jit keys its cache on how they are passed.
-    return _rollout_jit(params=params, carry=carry, grids=grids, starts=starts, goals=goals,
-                        known=known, step_fn=step_fn, max_steps=max_steps,
-                        stuck_visits=stuck_visits,
-                        ray_cap=float(ray_cap), dist_cap=float(dist_cap),
-                        block_unknown_moves=bool(block_unknown_moves))
+    return dict(params=params, carry=carry, grids=grids, starts=starts, goals=goals,
+                known=known, step_fn=step_fn, max_steps=max_steps, stuck_visits=stuck_visits,
+                ray_cap=float(ray_cap), dist_cap=float(dist_cap),
+                block_unknown_moves=bool(block_unknown_moves))
 
 
 def cache_size() -> int:
@@ -254,15 +274,19 @@ def path(result: RolloutResult, index: int) -> np.ndarray:
     return trace[keep]
 
 
+def trace_lengths(traces, diagonal_cost: float = DIAGONAL_COST, xp=np):
+    """Length of traces (..., T + 1, 2) of cells: 1 per straight move, ``diagonal_cost``
+    per diagonal one, blocked moves and repeats free. NumPy float64 by default; pass
+    ``xp=jax.numpy`` inside jitted code."""
+    step = xp.abs(xp.diff(xp.asarray(traces).astype(xp.int32), axis=-2))  # frozen: (0, 0)
+    moved, diagonal = step.max(axis=-1) > 0, step.min(axis=-1) > 0
+    return xp.where(diagonal, diagonal_cost, xp.where(moved, 1.0, 0.0)).sum(axis=-1)
+
+
 def path_lengths(result: RolloutResult, diagonal_cost: float = DIAGONAL_COST) -> np.ndarray:
-    """Length of each map's trace, (B,) float64: 1 per straight move, ``diagonal_cost``
-    per diagonal one, blocked moves and repeats free (``metrics.path_length`` of
-    :func:`path`, vectorised)."""
-    trace = np.asarray(result.trace, np.int64)
-    step = np.abs(np.diff(trace, axis=1))  # frozen steps are (0, 0)
-    moved = step.max(axis=2) > 0
-    diagonal = step.min(axis=2) > 0
-    return np.where(diagonal, diagonal_cost, np.where(moved, 1.0, 0.0)).sum(axis=1)
+    """Length of each map's trace, (B,) float64 (``metrics.path_length`` of :func:`path`,
+    vectorised)."""
+    return trace_lengths(np.asarray(result.trace), diagonal_cost)
 
 
 # Unit vectors of the 8 actions, for the hand-made kernel below.

@@ -48,8 +48,38 @@ def create_model(config, name: str):
 
 
 def _optimizer(config, name):
-    lr = config.train.cae_learning_rate if name == "cae" else config.train.learning_rate
-    return optax.adam(lr)
+    """Adam; for the kernels with the learning rate in its state (set per epoch by
+    :func:`kernel_learning_rate`) and gradients clipped to ``train.grad_clip_norm``."""
+    t = config.train
+    if name == "cae":
+        return optax.adam(t.cae_learning_rate)
+    adam = optax.inject_hyperparams(optax.adam)(learning_rate=t.learning_rate)
+    if t.grad_clip_norm > 0:
+        return optax.chain(optax.clip_by_global_norm(t.grad_clip_norm), adam)
+    return adam
+
+
+def kernel_learning_rate(config, epoch: int, epochs: int) -> float:
+    """The kernels' learning rate in ``epoch`` (0-based) of ``epochs``: constant (the
+    paper) or cosine-decayed towards 0 by the last epoch (``train.lr_schedule``)."""
+    t = config.train
+    if t.lr_schedule == "constant":
+        return float(t.learning_rate)
+    if t.lr_schedule == "cosine":
+        return float(t.learning_rate * 0.5 * (1 + np.cos(np.pi * epoch / epochs)))
+    raise ValueError(f"train.lr_schedule: {t.lr_schedule!r} is not 'constant' or 'cosine'")
+
+
+def with_learning_rate(state, lr: float):
+    """The training state with the kernel optimizer's learning rate set to ``lr``."""
+    def set_lr(adam):
+        return adam._replace(hyperparams={**adam.hyperparams,
+                                          "learning_rate": jnp.asarray(lr, jnp.float32)})
+
+    opt = state["opt"]
+    clipped = not hasattr(opt, "hyperparams")  # chain(clip, adam): adam is the last
+    opt = (*opt[:-1], set_lr(opt[-1])) if clipped else set_lr(opt)
+    return {**state, "opt": opt}
 
 
 def init_state_like(config, name, params, batch_stats):
@@ -208,7 +238,10 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
             state, meta = ckpt.restore(state)
             epoch, batch_done, step, done = (meta["epoch"], meta["batch"], meta["step"],
                                              meta["done"])
-        if done and epoch >= epochs:
+        if epoch >= epochs:
+            if not done:  # the epochs were lowered (an ignored field) below the saved run's
+                ckpt.save(step, state, {"epoch": epoch, "batch": 0, "step": step,
+                                        "done": True})
             return state
         logger.forget(name, after_epoch=epoch)  # lines logged past the checkpoint
         every, stop_after = config.train.checkpoint_every_steps, config.train.stop_after_steps
@@ -221,12 +254,20 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
         try:
             while epoch < epochs:
                 began = time.perf_counter()
+                if name != "cae":
+                    state = with_learning_rate(state, kernel_learning_rate(config, epoch,
+                                                                           epochs))
                 bar = tqdm(desc=f"{name} epoch {epoch + 1}/{epochs}", unit="batch",
                            disable=not config.train.progress, leave=False)
                 for i, batch in enumerate(train_batches(epoch)):
                     if i < batch_done:
                         continue  # resumed mid-epoch: these were trained before
+                    in_flight = state["sums"]
                     state = fns.train_step(state, *batch)
+                    # One step in flight at most: JAX dispatches asynchronously, and an
+                    # unbounded queue made the bar count dispatched steps and a checkpoint
+                    # (or Ctrl-C) wait minutes for hundreds of queued ones.
+                    in_flight.block_until_ready()
                     step, batch_done = step + 1, i + 1
                     bar.update()
                     if every and step % every == 0:

@@ -114,3 +114,12 @@ def encode(model: CAE, grids, known=None) -> jnp.ndarray:
     eager CAE ops would each compile)."""
     graphdef, state = nnx.split(model)
     return _encode(graphdef, state, to_cae_input(grids, model.size, known))
+
+
+def precompile_encode(model: CAE, num_maps: int) -> None:
+    """Compile :func:`encode` for ``num_maps`` maps without running it (any map size
+    reaches the encoder at ``model.size``), so planners time encoding apart from it."""
+    graphdef, state = nnx.split(model)
+    _encode.lower(graphdef, state,
+                  jax.ShapeDtypeStruct((num_maps, model.size, model.size), jnp.float32)
+                  ).compile()

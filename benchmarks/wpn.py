@@ -1,0 +1,186 @@
+"""WPN against A* on unseen 64x64 maps: success, path excess, search space, time.
+
+    python benchmarks/wpn.py [--weights DIR ...] [--maps 1500] [--figure PATH]
+
+Maps: the generalized suite's first ``--maps`` unseen 64x64 maps
+(``benchmark.generalized_set``), half uniform, half house, as in benchmarks/rollout.py.
+One query per map, unreachable ones kept (even A* fails them). Planners, one run side by
+side on the same batch: A* (``planners.get_planner("A*")``), WPN-view and WPN-map (one
+kernel, ``--max-it`` 20), WPN (a bag of every view and map kernel of the ``--weights``
+directories, ``--bag-max-it`` 10), bagging (single shot, ``--bagging-steps-per-side``).
+WPN-view / WPN-map use the first directory's kernels. ``--weights`` takes a training run
+directory or an exported weights folder, anything ``checkpoint.load_kernels`` reads.
+
+Measures: success rate; success as % of A*'s; path excess % (``metrics.path_excess_pct``
+with A*'s lengths as the optimum); search % (``metrics.search_pct``: distinct cells
+expanded by all A* calls of a query, counted the same way for A* and WPN; for bagging
+the cells on its trace); time per query (compilation excluded: the planners compile ahead) and its
+ratio to A*'s. Also writes ``--figure`` (default docs/figures/wpn_vs_astar.png): WPN
+and A* on one house query where WPN used waypoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from wpn_jax import (
+    astar,
+    benchmark,
+    checkpoint,
+    config,
+    metrics,
+    planners,
+    training,
+    viz,
+    wpn,
+)
+
+SIZE = 64
+
+
+def test_maps(num_maps: int):
+    """(grids, starts, goals) of the generalized suite's unseen 64x64 set: uniform, then
+    house (the maps of benchmarks/rollout.py)."""
+    query_set = benchmark.generalized_set(config.load_config("mixed64").eval, SIZE, num_maps)
+    return query_set.grids, query_set.starts, query_set.goals
+
+
+def load_kernels(dirs):
+    """(views, maps) lists of GlobalKernels from the weight directories, in order."""
+    views, mapks = [], []
+    for d in dirs:
+        models, _ = checkpoint.load_kernels(d)
+        name = Path(d).name
+        if "view" in models:
+            views.append(wpn.view_kernel(models["view"], name=f"{name}/view"))
+        if "map" in models and "cae" in models:
+            mapks.append(wpn.map_kernel(models["map"], models["cae"], name=f"{name}/map"))
+        print(f"{d}: models {sorted(models)}")
+    return views, mapks
+
+
+def timed(planner, grids, starts, goals):
+    """The planner's output on its second call and the first call's wall time."""
+    began = time.perf_counter()
+    planner(grids, starts, goals)
+    first = time.perf_counter() - began
+    return planner(grids, starts, goals), first
+
+
+def save_figure(path, kernel, max_it, grids, starts, goals, title):
+    """WPN vs A* on the house query (second half) where WPN, with >= 2 waypoints, saved
+    the most search."""
+    house = range((len(grids) + 1) // 2, len(grids))  # uniform maps first, ceil(n / 2)
+    args = grids[house.start:], starts[house.start:], goals[house.start:]
+    res = wpn.plan_batch(kernel, *args, max_it=max_it, return_paths=False)
+    ref = astar.plan_batch(*args, max_path_len=0, return_masks=False)
+    saved = np.where(res.success & (res.num_waypoints >= 2), ref.expanded - res.expanded, -1)
+    i = house.start + int(np.argmax(saved))
+    one = wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
+                         max_it=max_it, return_masks=True)
+    ref = astar.plan(grids[i], starts[i], goals[i], return_masks=True)
+    n_wp = int(one.num_waypoints[0])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    viz.save_wpn_figure(
+        path, grids[i], starts[i], goals[i], wpn_path=one.path[0, : one.path_len[0]],
+        waypoints=one.waypoints[0, :n_wp], wpn_expanded=one.expanded_mask[0],
+        astar_path=ref.path, astar_expanded=ref.expanded_mask,
+        wpn_title=f"{title}: length {one.length[0]:.1f}, searched {int(one.expanded[0])}",
+        astar_title=f"A*: length {ref.length:.1f}, searched {ref.expanded}",
+        suptitle=f"test house map {i - house.start}, {n_wp} waypoints\n"
+                 f"(the query where WPN saved the most search: a best case)")
+    print(f"wrote {path} (query {i})")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--weights", action="append", default=None,
+                    help="weights or run directory (repeat to bag several)")
+    ap.add_argument("--maps", type=int, default=1500)
+    ap.add_argument("--max-it", type=int, default=20, help="WPN-view / WPN-map")
+    ap.add_argument("--bag-max-it", type=int, default=10, help="WPN (bagging kernel)")
+    ap.add_argument("--bagging-steps-per-side", type=float, default=2.0,
+                    help="single-shot bagging rolls out this many x (H + W) steps at most")
+    ap.add_argument("--figure", default="docs/figures/wpn_vs_astar.png")
+    ap.add_argument("--json", default=None, help="also write the rows here")
+    ap.add_argument("--untrained", default=None, metavar="CONFIG",
+                    help="freshly initialised kernels of CONFIG (a dry run of the script)")
+    args = ap.parse_args()
+    dirs = args.weights or ["weights/mixed64"]
+
+    if args.untrained:
+        cfg = config.load_config(args.untrained)
+        model = functools.partial(training.create_model, cfg)
+        views = [wpn.view_kernel(model("view"))]
+        mapks = [wpn.map_kernel(model("map"), model("cae"))]
+    else:
+        views, mapks = load_kernels(dirs)
+    if not views and not mapks:
+        raise SystemExit(f"no view or map kernel in {dirs}")
+    grids, starts, goals = test_maps(args.maps)
+    bagged = wpn.bag(views + mapks)
+    entries = [("A*", planners.get_planner("A*"))]
+    if views:
+        entries.append(("WPN-view", wpn.make_planner(views[0], args.max_it)))
+    if mapks:
+        entries.append(("WPN-map", wpn.make_planner(mapks[0], args.max_it)))
+    entries.append(("WPN", wpn.make_planner(bagged, args.bag_max_it)))
+    entries.append(("bagging", wpn.make_bagging_planner(bagged, args.bagging_steps_per_side)))
+    print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: "
+          f"{', '.join(m.name for m in bagged.members)}; occupancy "
+          f"{metrics.occupancy_pct(grids):.1f}%")
+
+    outputs, firsts = {}, {}
+    for name, planner in entries:
+        outputs[name], firsts[name] = timed(planner, grids, starts, goals)
+        print(f"  {name}: done (first call {firsts[name]:.2f} s, second "
+              f"{outputs[name].seconds:.2f} s)", flush=True)
+
+    ref = outputs["A*"]
+    cells = SIZE * SIZE
+    ref_time = metrics.time_per_query(ref.seconds, len(grids))
+    rows = []
+    for name, out in outputs.items():
+        t = metrics.time_per_query(out.seconds, len(grids))
+        rows.append(dict(
+            planner=name, queries=len(grids), success_rate=metrics.success_rate(out.success),
+            success_of_astar_pct=100.0 * out.success.sum() / max(ref.success.sum(), 1),
+            path_excess_pct=metrics.path_excess_pct(out.length, ref.length, out.success),
+            search_pct=metrics.search_pct(out.expanded, cells),
+            generated_pct=metrics.generated_pct(out.generated, cells),
+            time_per_query_s=t, time_vs_astar=t / ref_time, first_call_s=firsts[name]))
+    print("\n| planner | success % | % of A*'s | path excess % | search % | generated % |"
+          " ms/query | x A* | first call (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['planner']} | {r['success_rate']:.2f} | {r['success_of_astar_pct']:.2f} | "
+              f"{r['path_excess_pct']:.1f} | {r['search_pct']:.2f} | {r['generated_pct']:.2f} | "
+              f"{1e3 * r['time_per_query_s']:.3f} | {r['time_vs_astar']:.1f} | "
+              f"{r['first_call_s']:.1f} |")
+    half = len(grids) // 2
+    print("\nBy kind (success % / path excess % / search %):\n")
+    print("| planner | uniform | house |")
+    print("|---|---|---|")
+    for name, out in outputs.items():
+        cols = []
+        for part in (slice(0, half), slice(half, None)):
+            ok = out.success[part]
+            excess = metrics.path_excess_pct(out.length[part], ref.length[part], ok)
+            cols.append(f"{metrics.success_rate(ok):.2f} / {excess:.1f} / "
+                        f"{metrics.search_pct(out.expanded[part], cells):.2f}")
+        print(f"| {name} | {cols[0]} | {cols[1]} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    if args.figure:
+        save_figure(args.figure, bagged, args.bag_max_it, grids, starts, goals, "WPN")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""The learned single-shot planners (view, map) built from trained weights, and eval.py
+running them; the models are the smoke run's (tests/conftest.py)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wpn_jax import astar, benchmark, planners
+from wpn_jax.checkpoint import load_kernels
+from wpn_jax.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def kernels(smoke_run):
+    root, _, _ = smoke_run
+    return load_kernels(root / "weights")[0]
+
+
+@pytest.mark.parametrize("name", ["view", "map"])
+def test_kernel_planner_outputs_agree_with_astar(kernels, name):
+    query_set = next(benchmark.generalized_sets(load_config("smoke").eval, quick=True))
+    out = planners.get_planner(name, kernels)(query_set.grids, query_set.starts,
+                                              query_set.goals)
+    optimal = np.array([astar.plan(g, s, t).length for g, s, t in
+                        zip(query_set.grids, query_set.starts, query_set.goals, strict=True)])
+    assert out.success.dtype == bool and out.success.shape == (query_set.num_queries,)
+    # A kernel reaches only reachable goals, never by a path shorter than the optimum.
+    assert not np.any(out.success & ~query_set.connected)
+    assert np.all(out.length[out.success] >= optimal[out.success] - 1e-9)
+    assert np.all(np.isinf(out.length[~out.success]))
+    np.testing.assert_array_equal(out.final_cell[out.success], query_set.goals[out.success])
+    assert np.all(query_set.grids[np.arange(query_set.num_queries), out.final_cell[:, 0],
+                                  out.final_cell[:, 1]] == 0)
+    assert np.all(out.expanded >= 1) and np.array_equal(out.expanded, out.generated)
+    assert out.seconds > 0
+
+
+@pytest.mark.parametrize("name", ["WPN", "WPN-view", "WPN-map", "bagging"])
+def test_registered_wpn_planners_run_from_weights(kernels, name):
+    query_set = next(benchmark.generalized_sets(load_config("smoke").eval, quick=True))
+    bagged = {**kernels, "bag": [kernels, kernels]}
+    out = planners.get_planner(name, bagged)(query_set.grids, query_set.starts,
+                                             query_set.goals)
+    if name == "bagging":  # single shot: a subset of the reachable goals
+        assert not np.any(out.success & ~query_set.connected)
+    else:  # the final A* leg makes WPN exactly as complete as A*
+        np.testing.assert_array_equal(out.success, query_set.connected)
+    assert np.all(np.isfinite(out.length[out.success]))
+
+
+def test_distinct_cells_counts_each_cell_once():
+    traces = np.array([[[0, 0], [0, 1], [0, 1], [1, 1], [0, 0]],
+                       [[2, 3], [2, 3], [2, 3], [2, 3], [2, 3]]])
+    np.testing.assert_array_equal(planners.distinct_cells(traces, width=4), [3, 1])
+
+
+def test_learned_planners_need_their_models(kernels):
+    with pytest.raises(ValueError, match="'view' is learned: it needs trained weights"):
+        planners.get_planner("view")
+    with pytest.raises(ValueError, match="no map or cae model"):
+        planners.get_planner("map", {"view": kernels["view"]})
+
+
+def test_eval_runs_the_learned_planners_from_weights(smoke_run, tmp_path):
+    root, _, _ = smoke_run
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "eval.py"), "--config", "smoke", "--quick", "--suite",
+         "generalized", "--planner", "A*", "--planner", "view", "--planner", "map",
+         "--weights", str(root / "weights"), "--out", str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "results.json").read_text())
+    assert {(r["maps"], r["planner"]) for r in rows} == {
+        (m, p) for m in ("8x8", "16x16") for p in ("A*", "view", "map")}
+    assert str(root / "weights") in (tmp_path / "results.md").read_text()
+
+
+def test_eval_without_weights_is_a_clear_error(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "eval.py"), "--config", "smoke", "--quick", "--planner",
+         "view", "--weights", str(tmp_path / "none"), "--out", str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert f"no trained weights in {tmp_path / 'none'}" in done.stderr

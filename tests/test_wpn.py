@@ -1,0 +1,294 @@
+"""WPN (wpn_jax.wpn) against independent facts: legal paths checked cell by cell, a
+Dijkstra oracle written here for reachability and optimal lengths, hand-made maps where
+the waypoint sequence is known, the bagging rule on hand-made traces."""
+
+import heapq
+import math
+
+import hypothesis.strategies as st
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+from hypothesis import HealthCheck, given, settings
+
+from wpn_jax import config, rollout, training, wpn
+from wpn_jax.errors import PlanningInputError
+
+SQRT2 = math.sqrt(2.0)
+MOVES = [(-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1)]
+SIZE = 12  # every property test map is SIZE x SIZE (one compile per kernel)
+BATCH = 3
+
+
+def free(grid, r, c):
+    return 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1] and not grid[r, c]
+
+
+def dijkstra(grid, start, goal):
+    """Octile shortest length without corner cutting (inf if unreachable)."""
+    dist = {tuple(start): 0.0}
+    heap = [(0.0, tuple(start))]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if (r, c) == tuple(goal):
+            return d
+        if d > dist[(r, c)]:
+            continue
+        for dr, dc in MOVES:
+            nr, nc = r + dr, c + dc
+            if not free(grid, nr, nc):
+                continue
+            if dr and dc and not (free(grid, r + dr, c) and free(grid, r, c + dc)):
+                continue
+            nd = d + (SQRT2 if dr and dc else 1.0)
+            if nd < dist.get((nr, nc), math.inf) - 1e-12:
+                dist[(nr, nc)] = nd
+                heapq.heappush(heap, (nd, (nr, nc)))
+    return math.inf
+
+
+def assert_legal(grid, path, start, goal):
+    """Consecutive cells 8-adjacent and free, diagonals with both straight cells free."""
+    path = np.asarray(path)
+    assert tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal)
+    for (r, c), (nr, nc) in zip(path[:-1], path[1:], strict=True):
+        dr, dc = nr - r, nc - c
+        assert max(abs(dr), abs(dc)) == 1, f"{(r, c)} -> {(nr, nc)} is not a move"
+        assert free(grid, nr, nc), f"{(nr, nc)} is blocked"
+        if dr and dc:
+            assert free(grid, r + dr, c) and free(grid, r, c + dc), "corner cut"
+
+
+def octile_length(path):
+    steps = np.abs(np.diff(np.asarray(path), axis=0))
+    return float(np.where(steps.min(1) > 0, SQRT2, 1.0).sum())
+
+
+def random_cae(cfg):
+    """A CAE of the config with random weights filled in on the host: creating one with
+    its initialisers compiles for 12 s on 2 cores, and any weights do for these tests."""
+    abstract = nnx.eval_shape(lambda: training.create_model(cfg, "cae"))
+    graphdef, state = nnx.split(abstract)
+    rng = np.random.default_rng(0)
+
+    def fill(path, leaf):
+        if "var" in jax.tree_util.keystr(path):
+            return jnp.ones(leaf.shape, leaf.dtype)
+        return jnp.asarray(0.3 * rng.standard_normal(leaf.shape), leaf.dtype)
+    return nnx.merge(graphdef, jax.tree_util.tree_map_with_path(fill, state))
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    cfg = config.load_config("smoke")
+    view = wpn.view_kernel(training.create_model(cfg, "view"))
+    mapk = wpn.map_kernel(training.create_model(cfg, "map"), random_cae(cfg))
+    towards = wpn.step_kernel(rollout.towards_goal_step)
+    return {"towards": towards, "view": view, "map": mapk,
+            "bag": wpn.bag([towards, view, mapk])}
+
+
+def random_queries(seed, fill, batch=BATCH):
+    rng = np.random.default_rng(seed)
+    grids = rng.random((batch, SIZE, SIZE)) < fill
+    starts, goals = [], []
+    for g in grids:
+        free_cells = np.argwhere(~g)
+        if len(free_cells) < 2:
+            g[0, 0] = g[-1, -1] = False
+            free_cells = np.argwhere(~g)
+        a, b = rng.choice(len(free_cells), 2, replace=False)
+        starts.append(free_cells[a])
+        goals.append(free_cells[b])
+    return grids, np.array(starts), np.array(goals)
+
+
+def check_result(res, grids, starts, goals):
+    for i in range(len(grids)):
+        optimal = dijkstra(grids[i], starts[i], goals[i])
+        assert bool(res.success[i]) == math.isfinite(optimal)
+        if not res.success[i]:
+            assert math.isinf(res.length[i])
+            continue
+        path = res.path[i, : res.path_len[i]]
+        assert_legal(grids[i], path, starts[i], goals[i])
+        assert res.length[i] >= optimal - 1e-9
+        assert res.length[i] == pytest.approx(octile_length(path), abs=1e-9)
+        # The path is A* between consecutive waypoints: its length is the sum of the
+        # optimal lengths of the segments, and every waypoint lies on it, in order.
+        wps = res.waypoints[i, : res.num_waypoints[i]]
+        seq = [starts[i], *wps, goals[i]]
+        total = sum(dijkstra(grids[i], a, b) for a, b in zip(seq[:-1], seq[1:], strict=True))
+        assert res.length[i] == pytest.approx(total, abs=1e-9)
+        at = 0
+        for w in wps:  # a subsequence of the path, in order
+            at += int(np.flatnonzero((path[at:] == w).all(1))[0])
+        assert len({tuple(w) for w in seq[:-1]}) == len(seq) - 1, "a waypoint repeats"
+        assert res.expanded[i] <= res.generated[i]
+
+
+# "bag" holds the map kernel too; on its own it runs in the batch test below.
+@pytest.mark.parametrize("name", ["towards", "view", "bag"])
+def test_paths_legal_and_reach_goal_whenever_reachable(kernels, name):
+    @settings(max_examples=6, deadline=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(seed=st.integers(0, 10**6), fill=st.sampled_from([0.0, 0.2, 0.35]),
+           max_it=st.sampled_from([3]))
+    def prop(seed, fill, max_it):
+        grids, starts, goals = random_queries(seed, fill)
+        res = wpn.plan_batch(kernels[name], grids, starts, goals, max_it=max_it)
+        check_result(res, grids, starts, goals)
+    prop()
+
+
+def test_kernel_reaching_goal_gives_its_straight_line(kernels):
+    grid = np.zeros((1, 8, 8), bool)
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[0, 0]]), np.array([[6, 6]]),
+                         max_it=3)
+    assert res.success[0] and res.kernel_reached[0]
+    assert res.waypoints[0, : res.num_waypoints[0]].tolist() == [[3, 3]]
+    assert res.length[0] == pytest.approx(6 * SQRT2)
+    np.testing.assert_array_equal(res.path[0, : res.path_len[0]], [[k, k] for k in range(7)])
+
+
+def test_repeated_waypoint_ends_the_loop(kernels):
+    # The towards-goal kernel walks east into a wall at column 3 and stays there.
+    grid = np.zeros((1, 9, 9), bool)
+    grid[0, 1:8, 3] = True
+    start, goal = np.array([[4, 0]]), np.array([[4, 8]])
+    res = wpn.plan_batch(kernels["towards"], grid, start, goal, max_it=2)
+    assert res.waypoints[0, : res.num_waypoints[0]].tolist() == [[4, 2]]
+    assert not res.kernel_reached[0]
+    assert res.success[0] and res.length[0] == pytest.approx(dijkstra(grid[0], (4, 2), (4, 8))
+                                                               + 2)
+    # Boxed in at the start: the first end cell is the start itself, no waypoint at all.
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[4, 2]]), goal, max_it=2)
+    assert res.num_waypoints[0] == 0 and res.success[0]
+    assert res.waypoints.tolist() == [[[-1, -1]]]
+
+
+def test_max_waypoints_bounds_the_loop(kernels):
+    grid = np.zeros((1, 8, 8), bool)
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[0, 0]]), np.array([[0, 7]]),
+                         max_it=1, max_waypoints=2)
+    assert res.waypoints[0].tolist() == [[0, 1], [0, 2]]
+    assert res.success[0] and not res.kernel_reached[0] and res.length[0] == 7
+
+
+def test_unreachable_goal_fails_with_infinite_length(kernels):
+    grid = np.zeros((1, 8, 8), bool)
+    grid[0, :, 4] = True
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[3, 0]]), np.array([[3, 7]]),
+                         max_it=3)
+    assert not res.success[0] and math.isinf(res.length[0])
+    # The path of a failure ends where the planner stopped: its last waypoint.
+    assert_legal(grid[0], res.path[0, : res.path_len[0]], (3, 0), res.last_waypoint[0])
+    assert res.expanded[0] == 8 * 4  # the whole reachable half is searched
+
+
+def test_bagging_rule_on_hand_made_traces():
+    goal = (0, 3)
+    straight = [(0, 0), (0, 1), (0, 2), (0, 3), (0, 3)]  # reached, length 3
+    detour = [(0, 0), (1, 1), (1, 2), (0, 3), (0, 3)]  # reached, length 2 sqrt2 + 1
+    near = [(0, 0), (0, 1), (0, 2), (0, 2), (0, 2)]  # 1 from the goal
+    far = [(0, 0), (1, 0), (2, 0), (2, 1), (2, 1)]  # sqrt 8 from the goal, longer trace
+    cases = [
+        ([detour, straight, near], 1),  # the shortest of those that reached
+        ([near, detour], 1),  # reaching beats being near
+        ([far, near], 1),  # none reached: the closest end
+        ([near, near, straight, straight], 2),  # ties go to the earliest
+        ([far, far], 0),
+    ]
+    for traces, want in cases:
+        got = wpn.bag_winner(np.array(traces)[:, None], np.array([goal]))
+        assert int(got[0]) == want, (traces, want)
+    # Per map of a batch at once: members on axis 0, maps on axis 1.
+    traces = np.stack([np.array([detour, far]), np.array([straight, near])])
+    assert wpn.bag_winner(traces, np.array([goal, goal])).tolist() == [1, 1]
+
+
+def test_batch_equals_one_map_at_a_time(kernels):
+    # 16 maps: the loop rolls out at batch sizes 16 and 4 (only the active maps once few
+    # are left), so this also checks that gathering and scattering them changes nothing.
+    assert wpn.batch_levels(16) == (16, 4)
+    grids, starts, goals = random_queries(7, 0.25, batch=16)
+    kernel = wpn.bag([kernels["towards"], kernels["map"]])  # one LSTM: fewer compiles
+    batch = wpn.plan_batch(kernel, grids, starts, goals, max_it=3, return_masks=True)
+    assert (batch.num_waypoints > 0).any() and batch.iterations > 1
+    # The maps that stayed longest (rolled out in the small level) and the first one.
+    for i in [0, *np.argsort(-batch.num_waypoints, kind="stable")[:3]]:
+        one = wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
+                             max_it=3, return_masks=True)
+        assert one.success[0] == batch.success[i] and one.length[0] == batch.length[i]
+        k = one.num_waypoints[0]
+        assert k == batch.num_waypoints[i]
+        np.testing.assert_array_equal(one.waypoints[0, :k], batch.waypoints[i, :k])
+        np.testing.assert_array_equal(one.expanded_mask[0], batch.expanded_mask[i])
+        assert one.expanded[0] == batch.expanded_mask[i].sum() == batch.expanded[i]
+        assert one.generated[0] == batch.generated[i]
+
+
+def test_compiles_once_per_shape(kernels):
+    grids, starts, goals = random_queries(1, 0.2)
+    wpn.plan_batch(kernels["towards"], grids, starts, goals, max_it=4)
+    before = wpn.cache_size()
+    for seed in (2, 3):
+        grids, starts, goals = random_queries(seed, 0.3)
+        wpn.plan_batch(kernels["towards"], grids, starts, goals, max_it=4)
+    assert wpn.cache_size() == before
+
+
+def test_partial_map_kernel_stays_on_known_cells_and_astar_crosses_unknown(kernels):
+    belief = np.zeros((1, 10, 10), bool)
+    known = np.zeros((1, 10, 10), bool)
+    known[0, :, :5] = True
+    start, goal = np.array([[0, 0]]), np.array([[9, 9]])
+    res = wpn.plan_batch(kernels["towards"], belief, start, goal, known, max_it=2)
+    wps = res.waypoints[0, : res.num_waypoints[0]]
+    assert len(wps) >= 1 and known[0][tuple(wps.T)].all()
+    assert res.success[0]
+    assert_legal(belief[0], res.path[0, : res.path_len[0]], start[0], goal[0])
+
+
+def test_shared_grid_matches_per_query_grids(kernels):
+    grids, starts, goals = random_queries(11, 0.0)
+    shared = wpn.plan_batch(kernels["towards"], grids[0], starts, goals, max_it=3)
+    full = wpn.plan_batch(kernels["towards"], grids, starts, goals, max_it=3)
+    np.testing.assert_array_equal(shared.length, full.length)
+    np.testing.assert_array_equal(shared.expanded, full.expanded)
+
+
+def test_planners(kernels):
+    grid = np.zeros((8, 8), bool)
+    grid[1:4, 5] = True
+    starts, goals = np.array([[0, 0], [2, 1]]), np.array([[7, 7], [2, 7]])
+    out = wpn.make_planner(kernels["towards"], 3)(grid, starts, goals)
+    assert out.success.all() and (out.final_cell == goals).all()
+    assert out.length[0] == pytest.approx(7 * SQRT2)
+    bag = wpn.make_bagging_planner(kernels["towards"], 0.625)(grid, starts, goals)  # 10 steps
+    # Straight down the diagonal: 8 distinct cells. Stuck at the wall: (2, 4), 4 cells.
+    assert bag.success.tolist() == [True, False]
+    assert bag.length[0] == pytest.approx(7 * SQRT2) and math.isinf(bag.length[1])
+    assert bag.expanded.tolist() == [8, 4] and bag.generated.tolist() == [8, 4]
+    assert bag.final_cell.tolist() == [[7, 7], [2, 4]]
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=0), "max_it"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, max_waypoints=0),
+     "max_waypoints"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[2, 2]], max_it=2), "goal .* obstacle"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 9]], [[1, 1]], max_it=2), "start .* outside"),
+    (lambda k, g: wpn.plan_batch(k, g.astype(int), [[0, 0]], [[1, 1]], max_it=2), "bool"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], np.ones((2, 4, 4), bool),
+                                 max_it=2), "known"),
+    (lambda k, g: wpn.plan_batch("A*", g, [[0, 0]], [[1, 1]], max_it=2), "kernel"),
+    (lambda k, g: wpn.bag([]), "bag"),
+])
+def test_bad_inputs_raise_clear_errors(kernels, call, match):
+    grid = np.zeros((1, 4, 4), bool)
+    grid[0, 2, 2] = True
+    with pytest.raises(PlanningInputError, match=match):
+        call(kernels["towards"], grid)
