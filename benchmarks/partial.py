@@ -7,10 +7,9 @@ The maps are unseen house maps, ``maps.generate(jax.random.key(2001), "house", 6
 N)``, connected queries only. Every planner drives the same robots
 (:func:`wpn_jax.partial.run`: laser sensor of ``--range`` cells and ``--beams`` beams,
 a scan after every move, replanning when the next cell is blocked or a plan ends short
-of the goal). WPN runs with the trained view and map kernels (bagged, max_it 10) of the
-first of ``--weights``, weights/mixed64, weights/house64, /tmp/runs/house64 that has
-them; ``--greedy-kernel`` adds WPN with the hand-made ``rollout.towards_goal_step`` as
-global kernel (no learning: a check of the plumbing).
+of the goal). WPN runs with the trained view and map kernels (bagged, max_it 10) of
+``--weights`` (default weights/mixed64); ``--greedy-kernel`` adds WPN with the hand-made
+``rollout.towards_goal_step`` as global kernel (no learning: a check of the plumbing).
 
 Columns: success %; travelled length over the full-map optimum (A* on the true map) as
 path excess % (successes only); search % = distinct cells expanded by all of a robot's
@@ -47,15 +46,10 @@ def wpn_kernels(weights: Path | None, greedy: bool) -> dict:
     from wpn_jax import checkpoint, rollout, wpn
 
     out = {}
-    for directory in [weights, ROOT / "weights" / "mixed64", ROOT / "weights" / "house64",
-                      Path("/tmp/runs/house64")]:
+    for directory in [weights, checkpoint.WEIGHTS_DIR / "mixed64"]:
         if directory is None or not Path(directory).is_dir():
             continue
-        try:
-            models, _ = checkpoint.load_kernels(directory)
-        except Exception as error:  # noqa: BLE001  (a half-written run: try the next)
-            print(f"# {directory}: not loadable ({error})")
-            continue
+        models, _ = checkpoint.load_kernels(directory)
         kernels = []
         if "view" in models:
             kernels.append(wpn.view_kernel(models["view"]))

@@ -18,7 +18,9 @@ compilation (the planners compile ahead of the timed part); the figure is the be
 A second table says how the learned kernels' rollouts fail: stopped by the stuck rule
 (and of those, how many were stopped while pushing into a blocked move: an obstacle,
 the map edge, or a diagonal refused for cutting a corner although its cell is free) or
-by the step bound.
+by the step bound, and what the same kernels reach when the greedy action is taken
+among the moves that would not be refused (``rollout(..., legal_moves_only=True)``: not
+the paper's rule, an experiment on that failure).
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ def failure_modes(model, cae, query_set) -> dict:
     n, h, w = grids.shape
     step_fn, params, carry = kernel_policy(model, grids, cae=cae)
     res = rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=2 * (h + w))
+    legal = rollout.rollout(step_fn, params, carry, grids, starts, goals,
+                            max_steps=2 * (h + w), legal_moves_only=True)
     stuck, steps = np.asarray(res.stuck), np.asarray(res.steps)
     last = np.asarray(res.actions)[np.arange(n), np.maximum(steps - 1, 0)]
     target = np.asarray(res.final) + DELTAS[last]
@@ -75,7 +79,8 @@ def failure_modes(model, cae, query_set) -> dict:
             "of which obstacle": (refused & obstacle).mean(),
             "of which map edge": (refused & off).mean(),
             "of which corner cut": (refused & ~obstacle & ~off).mean(),
-            "step bound": (~stuck & ~np.asarray(res.reached)).mean()}
+            "step bound": (~stuck & ~np.asarray(res.reached)).mean(),
+            "success, refused moves masked": np.asarray(legal.reached).mean()}
 
 
 def best_of(planner, query_set, repeats: int) -> planners.PlannerOutput:

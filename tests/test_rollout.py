@@ -100,6 +100,20 @@ def test_pushing_into_a_wall_stops_by_the_stuck_rule(stuck_visits):
     np.testing.assert_array_equal(res.trace[0, 3:], np.tile([0, 3], (28, 1)))
 
 
+def test_legal_moves_only_takes_the_best_move_that_is_not_refused():
+    grid = open_grid(3, 8)
+    grid[0, 0, 4] = True  # east of (0, 3); SE of it would cut the wall's corner
+    res = rollout.rollout(east_step, None, None, grid, cells((0, 0)), cells((0, 7)),
+                          max_steps=30, legal_moves_only=True)
+    # East while it is free; blocked, every other action ties at 0 and the first legal
+    # one in the table's order is taken: at (0, 3) S (N, NE: off the map; E: the wall;
+    # SE: cuts its corner), at the map's east edge N.
+    expected = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 3), (1, 4), (1, 5), (1, 6), (1, 7),
+                (0, 7)]
+    assert bool(res.reached[0]) and int(res.steps[0]) == 9
+    np.testing.assert_array_equal(res.trace[0, :10], expected)
+
+
 def test_off_map_move_is_blocked_and_start_counts_as_a_visit():
     res = rollout.rollout(east_step, None, None, open_grid(3, 3), cells((1, 2)),
                           cells((0, 0)), max_steps=30)

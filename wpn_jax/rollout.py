@@ -30,6 +30,9 @@ Partial maps: with ``known`` (B, H, W) the features see unknown cells as blocked
 ``block_unknown_moves=True`` to also refuse moves onto unknown cells (a rollout in the
 planner's imagination on the known map only).
 
+``legal_moves_only=True`` is not the paper's rule: the greedy action is taken among the
+moves that would not be refused (for experiments on why kernels get stuck).
+
 ``rollout`` validates its inputs in Python (raising :class:`PlanningInputError`) and calls
 one jitted function: it compiles once per shape and static argument (``step_fn``,
 ``max_steps``, ``stuck_visits``, ``ray_cap``, ``dist_cap``, ``block_unknown_moves``).
@@ -108,8 +111,8 @@ def _freeze(active, new, old):
 
 def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
                  max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
-                 dist_cap: float = features.DIST_CAP,
-                 block_unknown_moves: bool = False) -> RolloutResult:
+                 dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
+                 legal_moves_only: bool = False) -> RolloutResult:
     """The pure, unchecked body of :func:`rollout` (jit it yourself, or call ``rollout``)."""
     grids = jnp.asarray(grids, bool)
     starts = jnp.asarray(starts, jnp.int32)
@@ -142,8 +145,15 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
         if logits.shape != (num_maps, NUM_ACTIONS):
             raise PlanningInputError(f"step_fn must return logits of shape ({num_maps}, "
                                      f"{NUM_ACTIONS}), got {logits.shape}")
+        extra = () if unknown is None else (unknown,)
+        if legal_moves_only:  # greedy among the moves that would not be refused
+            targets = jax.vmap(lambda a: move_fn(grids, state.cell,
+                                                 jnp.full(num_maps, a, jnp.int32), *extra)
+                               )(jnp.arange(NUM_ACTIONS))
+            allowed = jnp.any(targets != state.cell[None], axis=-1).T  # (B, 8)
+            logits = jnp.where(allowed, logits, -jnp.inf)
         action = jnp.argmax(logits, axis=-1).astype(jnp.int32)
-        moved = move_fn(grids, state.cell, action, *(() if unknown is None else (unknown,)))
+        moved = move_fn(grids, state.cell, action, *extra)
         active = ~state.done
         cell = jnp.where(active[:, None], moved, state.cell)
         visits = state.visits.at[batch, cell[:, 0], cell[:, 1]].add(active.astype(jnp.int32))
@@ -170,7 +180,7 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
 
 
 _STATIC = ("step_fn", "max_steps", "stuck_visits", "ray_cap", "dist_cap",
-           "block_unknown_moves")
+           "block_unknown_moves", "legal_moves_only")
 _rollout_jit = jax.jit(rollout_body, static_argnames=_STATIC)
 
 
@@ -220,8 +230,8 @@ def _check_inputs(carry, grids, starts, goals, known) -> None:
 
 def rollout(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
             max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
-            dist_cap: float = features.DIST_CAP,
-            block_unknown_moves: bool = False) -> RolloutResult:
+            dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
+            legal_moves_only: bool = False) -> RolloutResult:
     """Roll ``step_fn`` out greedily on B maps (module docstring: semantics).
 
     ``grids`` (B, H, W) bool, True = obstacle; ``starts``, ``goals`` (B, 2) integer
@@ -233,22 +243,23 @@ def rollout(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
     """
     return _rollout_jit(**_prepared(step_fn, params, carry, grids, starts, goals, known,
                                     max_steps, stuck_visits, ray_cap, dist_cap,
-                                    block_unknown_moves))
+                                    block_unknown_moves, legal_moves_only))
 
 
 def precompile(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
                max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
-               dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False) -> None:
+               dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
+               legal_moves_only: bool = False) -> None:
     """Compile :func:`rollout` for these arguments without running it, so that a planner
     can time its rollout apart from the compilation (the next ``rollout`` call with the
     same shapes finds the program in jit's cache)."""
     _rollout_jit.lower(**_prepared(step_fn, params, carry, grids, starts, goals, known,
                                    max_steps, stuck_visits, ray_cap, dist_cap,
-                                   block_unknown_moves)).compile()
+                                   block_unknown_moves, legal_moves_only)).compile()
 
 
 def _prepared(step_fn, params, carry, grids, starts, goals, known, max_steps, stuck_visits,
-              ray_cap, dist_cap, block_unknown_moves) -> dict:
+              ray_cap, dist_cap, block_unknown_moves, legal_moves_only) -> dict:
     """The checked arguments of the jitted rollout, every one by keyword and the statics
     normalised: jit keys its cache on how they are passed."""
     max_steps = _check_int("max_steps", max_steps, 1)
@@ -257,7 +268,8 @@ def _prepared(step_fn, params, carry, grids, starts, goals, known, max_steps, st
     return dict(params=params, carry=carry, grids=grids, starts=starts, goals=goals,
                 known=known, step_fn=step_fn, max_steps=max_steps, stuck_visits=stuck_visits,
                 ray_cap=float(ray_cap), dist_cap=float(dist_cap),
-                block_unknown_moves=bool(block_unknown_moves))
+                block_unknown_moves=bool(block_unknown_moves),
+                legal_moves_only=bool(legal_moves_only))
 
 
 def cache_size() -> int:
