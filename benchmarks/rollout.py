@@ -45,18 +45,14 @@ def benchmark_maps(num_maps: int) -> benchmark.QuerySet:
 
 
 def towards_goal_planner(grids, starts, goals) -> planners.PlannerOutput:
-    n, h, w = grids.shape
+    _, h, w = grids.shape
     max_steps = 2 * (h + w)
     rollout.precompile(rollout.towards_goal_step, None, None, grids, starts, goals,
                        max_steps=max_steps)
     began = time.perf_counter()
     res = jax.block_until_ready(rollout.rollout(rollout.towards_goal_step, None, None, grids,
                                                 starts, goals, max_steps=max_steps))
-    reached = np.asarray(res.reached)
-    return planners.PlannerOutput(
-        success=reached, length=np.where(reached, rollout.path_lengths(res), np.inf),
-        final_cell=np.asarray(res.final), expanded=np.zeros(n, int),
-        generated=np.zeros(n, int), seconds=time.perf_counter() - began)
+    return planners.trace_output(res.trace, goals, time.perf_counter() - began)
 
 
 def failure_modes(model, cae, query_set) -> dict:

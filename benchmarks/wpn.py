@@ -22,7 +22,6 @@ and A* on one house query where WPN used waypoints.
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import time
 from pathlib import Path
@@ -51,18 +50,18 @@ def test_maps(num_maps: int):
     return query_set.grids, query_set.starts, query_set.goals
 
 
-def load_kernels(dirs):
-    """(views, maps) lists of GlobalKernels from the weight directories, in order."""
-    views, mapks = [], []
+def weight_sets(dirs, untrained: str | None) -> list[dict]:
+    """{model name: model} per weights directory, or one set of freshly initialised
+    models of config ``untrained``."""
+    if untrained:
+        cfg = config.load_config(untrained)
+        return [{name: training.create_model(cfg, name) for name in ("cae", "view", "map")}]
+    sets = []
     for d in dirs:
         models, _ = checkpoint.load_kernels(d)
-        name = Path(d).name
-        if "view" in models:
-            views.append(wpn.view_kernel(models["view"], name=f"{name}/view"))
-        if "map" in models and "cae" in models:
-            mapks.append(wpn.map_kernel(models["map"], models["cae"], name=f"{name}/map"))
         print(f"{d}: models {sorted(models)}")
-    return views, mapks
+        sets.append(models)
+    return sets
 
 
 def timed(planner, grids, starts, goals):
@@ -115,27 +114,20 @@ def main():
     args = ap.parse_args()
     dirs = args.weights or ["weights/mixed64"]
 
-    if args.untrained:
-        cfg = config.load_config(args.untrained)
-        model = functools.partial(training.create_model, cfg)
-        views = [wpn.view_kernel(model("view"))]
-        mapks = [wpn.map_kernel(model("map"), model("cae"))]
-    else:
-        views, mapks = load_kernels(dirs)
-    if not views and not mapks:
-        raise SystemExit(f"no view or map kernel in {dirs}")
+    sets = weight_sets(dirs, args.untrained)
+    # The registry's planners, as eval.py runs them: WPN-view / WPN-map from the first
+    # set, WPN and bagging from the bag of every set's kernels.
+    kernels = {**sets[0], "bag": sets}
+    options = config.shared_eval_config()
+    options.wpn_kernel_max_it, options.wpn_max_it = args.max_it, args.bag_max_it
+    options.steps_per_side = args.bagging_steps_per_side
+    names = ["A*"] + [n for n, needs in (("WPN-view", {"view"}), ("WPN-map", {"map", "cae"}))
+                      if needs <= set(sets[0])] + ["WPN", "bagging"]
+    entries = [(name, planners.get_planner(name, kernels, options)) for name in names]
+    bagged = planners.bag_kernel(kernels)
     grids, starts, goals = test_maps(args.maps)
-    bagged = wpn.bag(views + mapks)
-    entries = [("A*", planners.get_planner("A*"))]
-    if views:
-        entries.append(("WPN-view", wpn.make_planner(views[0], args.max_it)))
-    if mapks:
-        entries.append(("WPN-map", wpn.make_planner(mapks[0], args.max_it)))
-    entries.append(("WPN", wpn.make_planner(bagged, args.bag_max_it)))
-    entries.append(("bagging", wpn.make_bagging_planner(bagged, args.bagging_steps_per_side)))
-    print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: "
-          f"{', '.join(m.name for m in bagged.members)}; occupancy "
-          f"{metrics.occupancy_pct(grids):.1f}%")
+    print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: {len(bagged.members)} kernels of "
+          f"{', '.join(map(str, dirs))}; occupancy {metrics.occupancy_pct(grids):.1f}%")
 
     outputs, firsts = {}, {}
     for name, planner in entries:

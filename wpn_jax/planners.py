@@ -82,11 +82,25 @@ def distinct_cells(traces: np.ndarray, width: int) -> np.ndarray:
     return 1 + (np.diff(flat, axis=1) != 0).sum(axis=1)
 
 
+def trace_output(traces, goals, seconds: float) -> PlannerOutput:
+    """The PlannerOutput of single-shot rollouts, traces (N, T + 1, 2) ending where each
+    stopped: solved when the last cell is the goal; searched cells are the distinct cells
+    visited (a rollout searches nothing else)."""
+    traces = np.asarray(traces)
+    final = traces[:, -1]
+    success = np.all(final == np.asarray(goals), axis=1)
+    # Any width above the largest column codes cells uniquely.
+    searched = distinct_cells(traces, int(traces[..., 1].max()) + 1)
+    return PlannerOutput(success=success,
+                         length=np.where(success, rollout.trace_lengths(traces), np.inf),
+                         final_cell=final, expanded=searched, generated=searched,
+                         seconds=seconds)
+
+
 def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:
     """A view kernel (``cae`` None) or map kernel rolled out once from start towards goal
     (the paper's single-shot "view" and "map" planners). The rollout stops at the goal,
-    on the stuck rule or after ``steps_per_side * (H + W)`` steps. Searched cells are
-    the distinct cells the agent visited (a rollout searches nothing else)."""
+    on the stuck rule or after ``steps_per_side * (H + W)`` steps."""
 
     def plan(grids, starts, goals) -> PlannerOutput:
         grids, starts, goals = as_query_batch(grids, starts, goals)
@@ -102,13 +116,7 @@ def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:
         began = time.perf_counter()
         result = jax.block_until_ready(
             rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=max_steps))
-        seconds += time.perf_counter() - began
-        reached = np.asarray(result.reached)
-        searched = distinct_cells(np.asarray(result.trace), w)
-        return PlannerOutput(success=reached,
-                             length=np.where(reached, rollout.path_lengths(result), np.inf),
-                             final_cell=np.asarray(result.final), expanded=searched,
-                             generated=searched, seconds=seconds)
+        return trace_output(result.trace, goals, seconds + time.perf_counter() - began)
 
     return plan
 
@@ -133,7 +141,7 @@ def _map(kernels):
     return wpn.map_kernel(*_needs(kernels, "map", "cae"))
 
 
-def _bag(kernels):
+def bag_kernel(kernels):
     """The view kernel, and the map kernel where there is one, of every weight set in
     ``kernels["bag"]`` (default: the evaluated config's own), in that order."""
     from wpn_jax import wpn
@@ -162,8 +170,8 @@ LEARNED: dict[str, Callable[[dict, object], Planner]] = {
     "view": lambda k, o: kernel_planner(*_needs(k, "view"), steps_per_side=o.steps_per_side),
     "map": lambda k, o: kernel_planner(*_needs(k, "map", "cae"),
                                        steps_per_side=o.steps_per_side),
-    "bagging": lambda k, o: _bagging(_bag(k), o.steps_per_side),
-    "WPN": lambda k, o: _wpn(_bag(k), o.wpn_max_it),
+    "bagging": lambda k, o: _bagging(bag_kernel(k), o.steps_per_side),
+    "WPN": lambda k, o: _wpn(bag_kernel(k), o.wpn_max_it),
     "WPN-view": lambda k, o: _wpn(_view(k), o.wpn_kernel_max_it),
     "WPN-map": lambda k, o: _wpn(_map(k), o.wpn_kernel_max_it),
 }

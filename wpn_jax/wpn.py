@@ -546,7 +546,7 @@ def make_bagging_planner(kernel: GlobalKernel, steps_per_side: float = 2.0):
     """A planners.Planner for single-shot bagging (the paper's "Bagging Mod."): each
     member rolls out at most ``steps_per_side * (H + W)`` steps, the winner's trace is the
     path; expanded = generated = distinct cells on it. Compilation is not timed."""
-    from wpn_jax.planners import distinct_cells
+    from wpn_jax.planners import trace_output
 
     if not isinstance(kernel, GlobalKernel):
         raise PlanningInputError(f"kernel must be a wpn.GlobalKernel, got {type(kernel).__name__}")
@@ -555,11 +555,5 @@ def make_bagging_planner(kernel: GlobalKernel, steps_per_side: float = 2.0):
         h, w = np.shape(grids)[-2:]
         max_steps = max(1, int(steps_per_side * (h + w)))
         _, trace, seconds = bag_rollout(kernel, grids, starts, goals, max_steps=max_steps)
-        final = trace[:, -1]
-        success = np.all(final == np.asarray(goals), axis=1)
-        distinct = distinct_cells(trace, w)
-        return PlannerOutput(success=success,
-                             length=np.where(success, rollout.trace_lengths(trace), np.inf),
-                             final_cell=final, expanded=distinct, generated=distinct,
-                             seconds=seconds)
+        return trace_output(trace, goals, seconds)
     return planner
