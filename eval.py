@@ -2,11 +2,18 @@
 
     python eval.py --quick                       # a small version of every suite
     python eval.py --config house64 --suite generalized --out results/house64
+    python eval.py --config house64 --workers 2          # on a 2-process Dask LocalCluster
+    python eval.py --config house64 --scheduler tcp://HOST:8786 --resume
 
 Writes results.json (a list of rows, DESIGN.md), results.csv, results.md and figures/
 (one query per set, every planner's path and searched cells) to --out. Learned planners
 (view, map) use the config's shipped weights, weights/<config>, or --weights DIR (a
 training workdir or exported weights).
+
+Every query set is cut into shards (wpn_jax.distributed), computed in this process, on a
+LocalCluster (--workers N) or on a running Dask scheduler (--scheduler ADDR); the rows
+are the same either way, timings aside. Finished shards are kept in OUT/shards/; after an
+interruption, the same command with --resume computes only the missing ones.
 """
 
 from __future__ import annotations
@@ -20,9 +27,9 @@ import sys
 import time
 from pathlib import Path
 
-from wpn_jax import benchmark, checkpoint, planners
+from wpn_jax import benchmark, checkpoint, distributed, planners
 from wpn_jax.atomic import write_text_atomic
-from wpn_jax.config import ConfigError, load_config, split_config_overrides
+from wpn_jax.config import load_config, split_config_overrides
 from wpn_jax.errors import WpnError
 
 
@@ -41,6 +48,17 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="output folder (default: results/<config>[-quick])")
     parser.add_argument("--quick", action="store_true",
                         help="a small version of every suite (well under a minute)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="run the shards on a Dask LocalCluster of N worker processes")
+    where.add_argument("--scheduler", default=None,
+                       help="run the shards on the Dask scheduler at this address "
+                            "(tcp://HOST:PORT)")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the finished shards in OUT/shards (of the same run)")
+    parser.add_argument("--shard-size", type=int, default=None,
+                        help="queries per shard (default: config.eval.shard_size, else "
+                             f"{distributed.DEFAULT_SHARD_SIZE})")
     return parser.parse_args(rest), overrides
 
 
@@ -63,59 +81,52 @@ def write_results(rows: list[dict], out: Path, header: str) -> None:
     write_text_atomic(out / "results.md", header + "\n\n" + benchmark.markdown_tables(rows))
 
 
-def load_weights(planner_names, directory: Path, bag: tuple[str, ...]) -> dict | None:
-    """The trained models the learned planners among ``planner_names`` need (None if
-    they are all classic searches): ``directory``'s, and for the bags (WPN, bagging)
-    ``"bag"``: the shipped weights of each config named in ``bag``."""
-    learned = [name for name in planner_names if name in planners.LEARNED]
-    if not learned:
-        return None
-    kernels = checkpoint.load_kernels(_existing(directory, learned))[0]
-    if {"WPN", "bagging"} & set(learned):
-        kernels["bag"] = [checkpoint.load_kernels(_existing(checkpoint.WEIGHTS_DIR / name,
-                                                            learned))[0] for name in bag]
-    return kernels
-
-
-def _existing(directory: Path, learned) -> Path:
-    if not directory.exists():
-        raise ValueError(f"no trained weights in {directory} (learned planners "
-                         f"{', '.join(learned)}); train them with python train.py --config "
-                         "NAME --export DIR, or pass --weights DIR")
-    return directory
-
-
 def main(argv: list[str]) -> int:
     args, overrides = parse_args(argv)
     try:
         config = load_config(args.config, overrides)
         names = args.planner or list(config.eval.planners)
-        kernels = load_weights(names, args.weights or checkpoint.WEIGHTS_DIR / config.name,
-                               tuple(config.eval.bag))
+        weights = args.weights or checkpoint.WEIGHTS_DIR / config.name
+        # Check every planner here, before any shard is sent off.
+        kernels = benchmark.load_weights(names, weights, tuple(config.eval.bag))
         for name in names:
             planners.get_planner(name, kernels, config.eval)
-    except (ConfigError, ValueError) as err:
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        suites = args.suite or list(benchmark.SUITES)
+        run = distributed.RunSpec.make(config, names, suites, quick=args.quick,
+                                       weights=weights, shard_size=args.shard_size)
+    except (WpnError, ValueError) as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
-    suites = args.suite or list(benchmark.SUITES)
     out = args.out or Path("results") / (config.name + ("-quick" if args.quick else ""))
     began = time.perf_counter()
-    rows = []
     try:
-        for suite in suites:
-            rows += benchmark.run_suite(suite, config.eval, names, quick=args.quick,
-                                        figures_dir=out / "figures", kernels=kernels)
+        store = distributed.ShardStore(out / "shards", run, resume=args.resume)
+        if store.removed:
+            print(f"eval.py: removed {store.removed} shards of an earlier run from "
+                  f"{store.directory} (--resume reuses them)", file=sys.stderr)
+        if args.workers is None and args.scheduler is None:
+            result = distributed.evaluate(run, store=store, figures_dir=out / "figures")
+        else:
+            with distributed.connect(args.scheduler, args.workers) as client:
+                result = distributed.evaluate(run, client=client, store=store,
+                                              figures_dir=out / "figures")
     except WpnError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
     seconds = time.perf_counter() - began
+    where = (f"{args.workers} LocalCluster workers" if args.workers else
+             f"the Dask scheduler at {args.scheduler}" if args.scheduler else "one process")
     header = (f"# Results: config {config.name}{' (quick)' if args.quick else ''}\n\n"
-              f"Command: `python eval.py {' '.join(argv)}`; {seconds:.1f} s.")
+              f"Command: `python eval.py {' '.join(argv)}`; {seconds:.1f} s on {where}; "
+              f"{len(result.computed)} shards computed, {len(result.loaded)} reused.")
     if kernels is not None:
-        header += f" Weights: `{args.weights or checkpoint.WEIGHTS_DIR / config.name}`."
-    write_results(rows, out, header)
-    print(benchmark.markdown_tables(rows))
-    print(f"wrote {out}/results.json, results.csv, results.md ({seconds:.1f} s)")
+        header += f" Weights: `{weights}`."
+    write_results(result.rows, out, header)
+    print(benchmark.markdown_tables(result.rows))
+    print(f"wrote {out}/results.json, results.csv, results.md ({seconds:.1f} s; "
+          f"{len(result.computed)} shards computed, {len(result.loaded)} reused)")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Train the CAE, the view kernel and the map kernel of a config.
 
     python train.py --config house64 [--workdir DIR] [--models cae,view,map] [--config.x=y]
-                    [--export weights/house64]
+                    [--export weights/house64] [--start-from weights/house64]
 
 The dataset is made when absent (``datasets/<config>`` or ``--data DIR``). The default
 workdir is ``runs/<config>``; rerunning the same command resumes from the last checkpoint
@@ -20,7 +20,7 @@ MODELS = ("cae", "view", "map")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wpn_jax import checkpoint, data, training
+    from wpn_jax import checkpoint, data, training, vin_training
     from wpn_jax.checkpoint import CheckpointError
     from wpn_jax.config import ConfigError, load_config, split_config_overrides
 
@@ -37,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--export", type=Path, default=None,
                         help="when training is done, write the weights here (eval.py's "
                              "default for a config is weights/<config>)")
+    parser.add_argument("--start-from", type=Path, default=None,
+                        help="exported weights (e.g. weights/<config>) to go on from: their "
+                             "models count as trained, and training continues with what "
+                             "follows them (DAgger rounds, models they lack)")
     args = parser.parse_args(rest)
     prog = "python train.py: error:"
     models = tuple(m for m in args.models.split(",") if m)
@@ -48,6 +52,18 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(args.config, overrides)
         workdir = args.workdir or Path("runs") / config.name
         dataset = data.prepare(config, args.data, progress=config.train.progress)
+        if vin_training.is_vin_config(config):  # configs/vin*.py: one model, its own loop
+            vin_training.run(config, workdir, dataset)
+            if args.export:
+                vin_training.export_weights(workdir, args.export)
+                print(f"python train.py: weights exported to {args.export}")
+            print(f"python train.py: done; {workdir}/metrics.jsonl, checkpoints in "
+                  f"{workdir}/checkpoints")
+            return 0
+        if args.start_from:
+            imported = checkpoint.import_weights(args.start_from, workdir, config, models)
+            print(f"python train.py: {', '.join(imported) or 'no models'} taken from "
+                  f"{args.start_from}")
         training.run(config, workdir, dataset, models)
         if args.export:
             checkpoint.export_weights(workdir, args.export, models)

@@ -22,6 +22,18 @@ def eval_config() -> ml_collections.ConfigDict:
     c.large_maps = ("street/Berlin_0_512", "random/random512-10-0", "room/8room_000",
                     "maze/maze512-1-0", "dao/arena2")
     c.large_queries_per_map = 6
+    # houseexpo: the first houseexpo_maps plans of data/houseexpo/images (by name), padded
+    # to square and shrunk to houseexpo_size (obstacles kept), one random pair each.
+    c.houseexpo_maps = 30
+    c.houseexpo_size = 100
+    # realworld: these maps of data/ (unknown cells block), realworld_queries_per_map
+    # random pairs each that A* can join; map10 uses its own start and goal markers.
+    c.realworld_maps = ("slam/intel.pgm", "slam/aces.pgm", "slam/csail.pgm",
+                        "ros/turtlebot3_world.yaml", "pathbench_real/map10.png",
+                        "pathbench_real/map12.png", "pathbench_real/map14.png")
+    c.realworld_queries_per_map = 10
+    # Distributed runs (eval.py --workers / --scheduler, --resume): queries per shard.
+    c.shard_size = 250
     # Learned planners. Single-shot rollouts (view, map, bagging) stop after
     # steps_per_side * (H + W) steps at most; WPN's global kernel rolls out wpn_max_it
     # steps per waypoint (the paper: 10 for the bag), WPN-view / WPN-map wpn_kernel_max_it
@@ -34,6 +46,12 @@ def eval_config() -> ml_collections.ConfigDict:
     # --quick: every suite at this many maps per size / queries per large map.
     c.quick_maps_per_size = 60
     c.quick_large_queries_per_map = 1
+    c.quick_houseexpo_maps = 5
+    # One SLAM map, the ROS map and the marked PathBench map: the JAX planners compile once
+    # per map shape, most of a quick run's time on a cold compile cache.
+    c.quick_realworld_maps = ("slam/intel.pgm", "ros/turtlebot3_world.yaml",
+                              "pathbench_real/map10.png")
+    c.quick_realworld_queries_per_map = 1
     return c
 
 
@@ -93,6 +111,17 @@ def train_config(**overrides) -> ml_collections.ConfigDict:
     c.cae_learning_rate = 0.001
     c.cae_size = 64  # maps reach the CAE resized to cae_size x cae_size (multiple of 16)
     c.latent_size = 100
+    # Not in the paper: DAgger (wpn_jax.dagger). After its own epochs a kernel is rolled
+    # out on the training queries, every step labelled with the optimal move from where it
+    # was, and trained dagger_epochs more epochs on the demonstrations plus all recovery
+    # sequences so far, from a fresh Adam at dagger_learning_rate (cosine-decayed); per
+    # round. 0 rounds: the paper's training.
+    c.dagger_rounds = 0
+    c.dagger_epochs = 8
+    c.dagger_learning_rate = 0.003
+    # Each kernel epoch also logs val_rollout_success: single-shot success of greedy
+    # rollouts (the planners' rule) on this many validation queries (0: off).
+    c.val_rollout_queries = 500
     c.checkpoint_every_steps = 500  # also at every epoch end and on Ctrl-C
     c.stop_after_steps = 0  # > 0: stop (as on Ctrl-C) after this many steps of one model
     c.progress = True  # tqdm bars

@@ -9,15 +9,24 @@ export the weights eval.py uses by default:
 Evaluate:
     python eval.py --config mixed64 --suite generalized
 
-Shipped weights (weights/mixed64, trained 2026-12-13 on this 2-core machine under heavy
-load from other jobs, so times are upper bounds; trained in pieces, which resuming makes
-the same run): CAE 5 epochs, 53 min, validation MSE 0.234 (the uniform maps are noise a
-100-d latent cannot hold; house maps alone reach 0.03); view kernel 50 epochs, 13 min,
-validation accuracy 0.793 at the end (0.876 at epoch 45: the loss jumped in the last
-epochs although the rate was near 0); map kernel 30 epochs, 14 min, 0.856. Frozen CAE.
-Expected (python benchmarks/rollout.py, the generalized suite's 1,500 64x64 maps): A*
-95.9% (unreachable pairs kept); single-shot view 26.1% (27.2% of A*'s), map 30.1%
-(31.3%), far below the paper's 57.33% and 46.13% of 98.13%: benchmarks/README.md.
+Shipped weights (weights/mixed64, 2026-12-13, this 2-core machine, other jobs running, so
+times are upper bounds). CAE: 5 epochs, 53 min, validation MSE 0.234 (the uniform maps are
+noise a 100-d latent cannot hold; house maps alone reach 0.03); frozen for the map kernel.
+The kernels (hidden size 32) were trained on that CAE, taken from the earlier shipped
+weights with --start-from (a CAE serves kernels of another size), the view kernel in a
+run of its own (--models view; the kernels do not depend on each other):
+    python train.py --config mixed64 --start-from weights/mixed64 --models view
+view kernel 40 epochs, 20 min, kept epoch 19 (validation rollout success 0.558 on 500
+queries, per-step accuracy 0.923); map kernel 15 epochs, 12 min, kept epoch 11 (0.452,
+0.883). Expected (python benchmarks/rollout.py, the generalized suite's 1,500 unseen
+64x64 maps, unreachable pairs kept): A* 95.93%; single-shot view 54.00% (56.3% of A*'s;
+the paper: 57.33% of 98.13%, 58.4%), map 49.33% (51.4%; the paper: 47.0%).
+
+Why not the paper's hidden size 8: with it the view kernel reached 26.07% (27.2% of A*'s)
+after 50 epochs, and its validation rollout success was 0.174; at 32, 0.49-0.56. DAgger
+(train.dagger_rounds) was tried and is off: on hidden size 8, 3 rounds of 4 epochs took
+the validation rollout success from 0.174 to 0.35 at best; on 32, 2 rounds of 3 epochs
+never beat the kept epoch (0.45 at best against 0.49).
 """
 
 import ml_collections
@@ -32,8 +41,10 @@ def get_config() -> ml_collections.ConfigDict:
     # An epoch here is 3x house64's (27,000 training maps, 540 steps): 5 epochs are 2,700
     # CAE steps, 75% of house64's 20 x 180, in a quarter of the time 20 epochs would take.
     c.train.cae_epochs = 5
-    # Likewise the kernels: 50 view epochs are 27,000 steps (house64: 100 x 180 = 18,000),
-    # 30 map epochs 16,200 (house64: 9,000); the paper's 100 and 50 would take 2-3x longer.
-    c.train.view_epochs = 50
-    c.train.map_epochs = 30
+    # Likewise the kernels: 40 view epochs are 21,600 steps (house64: 100 x 180 = 18,000),
+    # 15 map epochs 8,100 (house64: 9,000); the kept epochs came well before the last.
+    c.train.view_epochs = 40
+    c.train.map_epochs = 15
+    # Not the paper's 8 (docstring): 4x the units, 11x the parameters (14k), still small.
+    c.train.hidden_size = 32
     return c

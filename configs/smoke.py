@@ -14,7 +14,8 @@ def get_config() -> ml_collections.ConfigDict:
     # 16x16 maps reach a 16x16 CAE (1x1 bottleneck); 2 epochs of a few batches each.
     c.train = train_config(batch_size=8, view_epochs=2, map_epochs=2, cae_epochs=2,
                            cae_batch_size=8, cae_size=16, latent_size=16,
-                           checkpoint_every_steps=2, progress=False)
+                           checkpoint_every_steps=2, dagger_rounds=1, dagger_epochs=1,
+                           val_rollout_queries=8, progress=False)
     c.eval.sizes = (8, 16)
     c.eval.maps_per_size = (20, 20)
     c.eval.large_maps = ("random/random512-10-0",)

@@ -1,18 +1,25 @@
 """eval.py end to end on the smoke config, and the suites' rows against known answers."""
 
+import importlib.util
 import json
+import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from wpn_jax import benchmark, planners
+from wpn_jax import benchmark, distributed, maps, planners
 from wpn_jax.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("eval_script", ROOT / "eval.py")
+eval_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(eval_script)
 SCHEMA = {"suite": str, "maps": str, "planner": str, "queries": int,
           "success_rate": float, "path_excess_pct": (float, type(None)),
           "time_per_query_s": float, "dist_left": float, "search_pct": float,
@@ -59,23 +66,42 @@ def test_quick_eval_rows_make_sense(quick_results):
 
 
 def test_astar_success_is_the_share_of_connected_pairs():
+    distributed.enable_compile_cache()  # the generators eval.py compiled above, from disk
     for query_set in benchmark.generalized_sets(load_config("smoke").eval, quick=True):
         out = planners.get_planner("A*")(query_set.grids, query_set.starts, query_set.goals)
         # The generator's flood-fill flag is an independent oracle of reachability.
         np.testing.assert_array_equal(out.success, query_set.connected)
 
 
+def _main(*args) -> int:
+    """eval.py's main in this process (no interpreter start per case); argparse's exits
+    come back as their code."""
+    try:
+        return eval_script.main(list(args))
+    except SystemExit as exit_:
+        return exit_.code
+
+
+def test_a_bad_argument_is_a_clear_error_on_the_command_line():
+    done = _run_eval("--suite", "nowhere")
+    assert done.returncode == 2
+    assert "invalid choice: 'nowhere'" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
 @pytest.mark.parametrize("args, fragment", [
-    (["--suite", "nowhere"], "invalid choice: 'nowhere'"),
     (["--planner", "B*"], "unknown planner 'B*'"),
     (["--config", "house65"], "unknown config 'house65'"),
     (["--config.eval.sed=1"], "unknown config field 'eval.sed'"),
+    (["--scheduler", "tcp://127.0.0.1:9"],
+     "no Dask scheduler answered at 'tcp://127.0.0.1:9' within 5 s"),
+    (["--workers", "0"], "--workers must be at least 1, got 0"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "not allowed with argument"),
+    (["--shard-size", "0"], "shard size must be a positive integer, got 0"),
 ])
-def test_bad_arguments_are_clear_errors(args, fragment):
-    done = _run_eval(*args)
-    assert done.returncode == 2
-    assert fragment in done.stderr
-    assert "Traceback" not in done.stderr
+def test_bad_arguments_are_clear_errors(args, fragment, capsys, tmp_path):
+    assert _main("--config", "smoke", "--quick", "--out", str(tmp_path), *args) == 2
+    assert fragment in capsys.readouterr().err
 
 
 def test_quick_eval_draws_a_figure_per_query_set(quick_results):
@@ -87,3 +113,99 @@ def test_quick_eval_draws_a_figure_per_query_set(quick_results):
     red = (image[..., 0] > 200) & (image[..., 1] < 60) & (image[..., 2] < 60)
     gray = (np.abs(image - 166).max(axis=-1) < 8)  # expanded cells (#a6a6a6)
     assert red.any() and gray.any()
+
+
+def test_resume_reuses_every_shard_and_refuses_another_seed(quick_results, tmp_path, capsys):
+    out = tmp_path / "out"
+    shutil.copytree(quick_results, out)
+    assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
+                 "--config.eval.seed=1") == 2
+    assert "eval_config.seed: 0 in the shards, 1 now" in capsys.readouterr().err
+    assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume") == 0
+    shards = len(list((out / "shards").glob("*_*.json")))
+    assert f"0 shards computed, {shards} reused" in capsys.readouterr().out
+    # Stored shards keep their timings too: the very same results.
+    assert ((out / "results.json").read_text()
+            == (quick_results / "results.json").read_text())
+
+
+def test_houseexpo_set_is_the_plans_inside_their_outer_wall():
+    config = load_config("smoke").eval
+    query_set = benchmark.houseexpo_set(config, quick=True)
+    grids = query_set.grids
+    assert grids.shape == (load_config("house64").eval.quick_houseexpo_maps, 100, 100)
+    # The margin outside the outer wall is blocked: nothing free touches the edge.
+    assert grids[:, [0, -1], :].all() and grids[:, :, [0, -1]].all()
+    rows = np.arange(len(grids))
+    for cells in (query_set.starts, query_set.goals):
+        assert not grids[rows, cells[:, 0], cells[:, 1]].any()
+    a_star = planners.get_planner("A*")(grids, query_set.starts, query_set.goals)
+    np.testing.assert_array_equal(a_star.success, query_set.connected)
+    again = benchmark.houseexpo_set(config, quick=True)
+    np.testing.assert_array_equal(again.starts, query_set.starts)
+    config.seed = 1
+    assert not np.array_equal(benchmark.houseexpo_set(config, quick=True).starts,
+                              query_set.starts)
+
+
+def test_outside_is_the_free_space_joined_to_the_edge():
+    grid = np.array([[0, 0, 0, 0, 0],
+                     [0, 1, 1, 1, 0],
+                     [0, 1, 0, 1, 0],
+                     [0, 1, 1, 0, 0],  # a diagonal gap: closed without corner cutting
+                     [0, 0, 0, 0, 0]], bool)
+    expected = ~grid
+    expected[2, 2] = False
+    np.testing.assert_array_equal(benchmark.outside(grid), expected)
+
+
+def test_realworld_sets_use_map10_s_markers_and_reachable_random_pairs():
+    config = load_config("smoke").eval
+    sets = {s.name: s for s in benchmark.realworld_sets(config)}
+    assert set(sets) == {"intel", "aces", "csail", "turtlebot3_world", "map10", "map12",
+                         "map14"}
+    quick = [s.name for s in benchmark.realworld_sets(config, quick=True)]
+    assert quick == ["intel", "turtlebot3_world", "map10"]
+    _, start, goal = maps.load_image_with_endpoints(ROOT / "data/pathbench_real/map10.png")
+    assert sets["map10"].starts.tolist() == [list(start)]
+    assert sets["map10"].goals.tolist() == [list(goal)]
+    for name, query_set in sets.items():
+        assert query_set.connected.all(), name
+        if name != "map10":
+            assert query_set.num_queries == config.realworld_queries_per_map
+
+
+def test_the_command_line_run_is_reproduced_bit_for_bit_in_another_process(quick_results):
+    config = load_config("smoke")
+    run = distributed.RunSpec.make(config, config.eval.planners, benchmark.SUITES, quick=True)
+    rows = [eval_script._json_safe(r) for r in distributed.evaluate(run, progress=False).rows]
+    saved = json.loads((quick_results / "results.json").read_text())
+
+    def without_times(rows):
+        return json.dumps([{k: v for k, v in r.items() if k != "time_per_query_s"}
+                           for r in rows])
+
+    assert without_times(rows) == without_times(saved)
+
+
+def test_a_run_killed_mid_suite_resumes_without_recomputing(tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["--config", "smoke", "--quick", "--suite", "generalized", "--shard-size", "1",
+            "--out", str(out)]
+    run = subprocess.Popen([sys.executable, str(ROOT / "eval.py"), *args], cwd=ROOT,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    began = time.monotonic()
+    while not list((out / "shards").glob("*_*.json")) and time.monotonic() - began < 240:
+        time.sleep(0.01)
+    run.send_signal(signal.SIGKILL)
+    run.wait()
+    done = len(list((out / "shards").glob("*_*.json")))
+    config = load_config("smoke")
+    total = len(distributed.plan_shards(distributed.RunSpec.make(
+        config, config.eval.planners, ["generalized"], quick=True, shard_size=1)))
+    assert 0 < done < total  # killed in the middle, some shards written whole
+    assert _main(*args, "--resume") == 0
+    assert f"{total - done} shards computed, {done} reused" in capsys.readouterr().out
+    rows = json.loads((out / "results.json").read_text())
+    assert len(rows) == 2 * len(config.eval.planners)
+    assert {r["queries"] for r in rows} == {config.eval.quick_maps_per_size}

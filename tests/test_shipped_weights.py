@@ -10,7 +10,8 @@ import pytest
 from flax import nnx
 
 from wpn_jax import maps, planners, training
-from wpn_jax.checkpoint import WEIGHTS_DIR, load_kernels
+from wpn_jax.checkpoint import WEIGHTS_DIR, config_differences, load_kernels
+from wpn_jax.config import load_config
 from wpn_jax.models.cae import to_cae_input
 
 SHIPPED = ("house64", "mixed64")
@@ -29,6 +30,7 @@ def _unseen_house_maps(num_maps):
 def test_weights_belong_to_their_config(shipped):
     name, kernels, config = shipped
     assert config.name == name and set(kernels) == {"cae", "view", "map"}
+    assert not config_differences(config.to_dict(), load_config(name).to_dict())
     assert kernels["view"].in_features == 12
     assert kernels["map"].in_features == 12 + config.train.latent_size
 

@@ -14,7 +14,13 @@ from conftest import train_script
 from flax import nnx
 
 from wpn_jax import data, maps, training
-from wpn_jax.checkpoint import CheckpointError, ModelCheckpoints, export_weights, load_kernels
+from wpn_jax.checkpoint import (
+    CheckpointError,
+    ModelCheckpoints,
+    export_weights,
+    import_weights,
+    load_kernels,
+)
 from wpn_jax.config import load_config
 
 
@@ -26,13 +32,18 @@ def test_smoke_trains_end_to_end(smoke_run):
     _, dataset_dir, workdir = smoke_run
     config = load_config("smoke")
     rows = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
+    # The kernels' own 2 epochs, then the smoke config's one DAgger round of 1 epoch.
     expected = [("cae", e) for e in (1, 2)] + [("view", e) for e in (1, 2)] + [
-        ("map", e) for e in (1, 2)]
+        ("view-dagger1", 1)] + [("map", e) for e in (1, 2)] + [("map-dagger1", 1)]
     assert [(r["model"], r["epoch"]) for r in rows] == expected
     for r in rows:
         assert {"model", "epoch", "train_loss", "val_loss", "val_accuracy"} <= set(r)
         assert np.isfinite(r["train_loss"]) and np.isfinite(r["val_loss"])
         assert (r["val_accuracy"] is None) == (r["model"] == "cae")
+        assert ("val_rollout_success" in r) == (r["model"] != "cae")
+    # A DAgger epoch holds the demonstrations and as many recovery sequences.
+    steps = {r["model"]: r["step"] for r in rows}
+    assert steps["view-dagger1"] > steps["view"] // config.train.view_epochs * 1.5
     for name in ("cae", "view", "map"):
         assert (workdir / f"curves_{name}.png").stat().st_size > 0
     assert list((workdir / "tb").glob("events.out.tfevents.*"))
@@ -67,9 +78,11 @@ def test_resume_after_interruption_gives_the_same_parameters(smoke_run, capsys):
     workdir = root / "resumed"
     args = ["--config", "smoke", "--workdir", str(workdir), "--data", str(dataset_dir),
             "--models", "view"]
-    # Stops (the Ctrl-C path) mid-epoch 1, off the periodic checkpoint steps.
-    assert train_script.main(args + ["--config.train.stop_after_steps=3"]) == 130
-    assert "rerun the same command to resume" in capsys.readouterr().err
+    # Stops (the Ctrl-C path) after 5 steps of a phase, off the periodic checkpoint steps:
+    # mid-epoch 1 of the view kernel, then in its second epoch, then mid DAgger round 1.
+    for _ in range(3):
+        assert train_script.main(args + ["--config.train.stop_after_steps=5"]) == 130
+        assert "rerun the same command to resume" in capsys.readouterr().err
     assert train_script.main(args) == 0
     ref, got = load_kernels(full, ["view"])[0]["view"], load_kernels(workdir, ["view"])[0]["view"]
     for a, b in zip(_params(ref), _params(got), strict=True):
@@ -78,7 +91,7 @@ def test_resume_after_interruption_gives_the_same_parameters(smoke_run, capsys):
     def view_rows(d):
         rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
         return [{k: v for k, v in r.items() if k != "time_s"} for r in rows
-                if r["model"] == "view"]
+                if training.model_of_phase(r["model"]) == "view"]
 
     assert view_rows(workdir) == view_rows(full)
 
@@ -97,9 +110,8 @@ def test_corrupt_checkpoint_is_a_clear_error(smoke_run, tmp_path):
     _, _, workdir = smoke_run
     broken = tmp_path / "broken"
     shutil.copytree(workdir, broken)
-    step_dir = broken / "checkpoints" / "view" / str(
-        max(int(p.name) for p in (broken / "checkpoints" / "view").iterdir()
-            if p.name.isdigit()))
+    last = broken / "checkpoints" / training.final_phase(load_config("smoke"), "view")
+    step_dir = last / str(max(int(p.name) for p in last.iterdir() if p.name.isdigit()))
     files = sorted(p for p in (step_dir / "state").rglob("*") if p.is_file())
     for p in files:
         if p.stat().st_size > 0:
@@ -151,6 +163,41 @@ def test_exported_weights_load_as_the_run_and_are_small(smoke_run):
     assert size(dest / "cae") < size(cae_checkpoint)
 
 
+def test_training_goes_on_from_exported_weights(smoke_run, tmp_path, capsys):
+    root, dataset_dir, full = smoke_run
+    args = ["--config", "smoke", "--data", str(dataset_dir), "--models", "view",
+            "--start-from", str(root / "weights")]
+    # Another experiment's weights are refused, naming the field; with kernels of another
+    # size the CAE alone is taken.
+    assert train_script.main(args + ["--workdir", str(tmp_path / "other"),
+                                     "--config.train.latent_size=8"]) == 2
+    assert "train.latent_size: 16 saved, 8 now" in capsys.readouterr().err
+    wider = load_config("smoke", ["train.hidden_size=4"])
+    assert import_weights(root / "weights", tmp_path / "wider", wider) == ["cae"]
+    # The smoke weights are DAgger round 1's: with 2 rounds only round 2 trains.
+    workdir = tmp_path / "more"
+    assert train_script.main(args + ["--workdir", str(workdir),
+                                     "--config.train.dagger_rounds=2"]) == 0
+    rows = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+    source = [json.loads(x) for x in (full / "metrics.jsonl").read_text().splitlines()]
+    source = [r for r in source if training.model_of_phase(r["model"]) == "view"]
+    assert rows[:len(source)] == source  # the view kernel's records, then round 2's
+    assert [(r["model"], r["epoch"]) for r in rows[len(source):]] == [("view-dagger2", 1)]
+    config = load_config("smoke", ["train.dagger_rounds=2"])
+    exported = load_kernels(root / "weights", ["view"])[0]["view"]
+    graphdef, params, stats = nnx.split(exported, nnx.Param, nnx.BatchStat)
+    like = training.init_state_like(config, "view", params, stats)
+    ckpt = ModelCheckpoints(workdir, "view-dagger1")
+    imported, meta = ckpt.restore(like)
+    ckpt.close()
+    assert meta["done"]
+    for a, b in zip(jax.tree.leaves(imported["params"]), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    final = load_kernels(workdir, ["view"])[0]["view"]
+    assert any(not np.array_equal(np.asarray(a), np.asarray(b))
+               for a, b in zip(_params(final), _params(exported), strict=True))
+
+
 def test_export_refuses_an_unfinished_model(smoke_run, tmp_path, capsys):
     root, dataset_dir, _ = smoke_run
     workdir = root / "unfinished"
@@ -182,3 +229,13 @@ def test_ctrl_c_during_a_save_waits_for_it(tmp_path, monkeypatch):
     _, meta = ckpt.restore(state)
     ckpt.close()
     assert meta["batch"] == 3
+
+
+def test_a_torn_last_log_line_is_dropped_on_resume(tmp_path):
+    """A kill in the middle of an append leaves half a line: resuming drops it."""
+    logger = training.Logger(tmp_path)
+    lines = [{"model": "view", "epoch": e, "train_loss": 1.0} for e in (1, 2)]
+    logger.path.write_text("".join(json.dumps(r) + "\n" for r in lines) + '{"model": "vi')
+    assert logger.records() == lines
+    logger.forget("view", after_epoch=2)
+    assert logger.path.read_text() == "".join(json.dumps(r) + "\n" for r in lines)

@@ -34,6 +34,8 @@ from wpn_jax.errors import PlanningInputError
 # tie-break in the low _TIE_BITS. Rounding makes mathematically equal f-values reached
 # through different float sums tie exactly, so the tie rule (smaller h, i.e. larger g)
 # decides instead of rounding noise, and one integer compare orders two entries.
+# The other tie rules rewrite those low bits: flipped (larger h, smaller g) or cleared
+# (no rule: equal keys, so the heap's order decides).
 _TIE_BITS = 20
 _TIE_MASK = (1 << _TIE_BITS) - 1
 _TIE_SCALE = 64.0  # h (or g, for greedy) in 1/64 steps; ties beyond 2**14 go to heap order
@@ -43,6 +45,9 @@ _POS_MASK = 0xFFFFFFFF
 _DR = DELTAS[:, 0].astype(np.int64)
 _DC = DELTAS[:, 1].astype(np.int64)
 _DIAG = IS_DIAGONAL.copy()
+# tie_break names -> (xor, and) masks the kernel applies to every key: keep the tie bits,
+# flip them, or clear them. Branch-free: this runs for every generated cell.
+TIE_BREAKS = {"large_g": (0, -1), "small_g": (_TIE_MASK, -1), "none": (0, ~_TIE_MASK)}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -150,7 +155,7 @@ def _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq):
 
     Returns (how many, index of the smallest key, how many were new).
     """
-    diag, cc, weight, greedy, fscale = opts
+    diag, cc, weight, greedy, tie_xor, tie_and, fscale = opts
     blocked, g, parent, mark = ws[0], ws[1], ws[2], ws[3]
     # row, col of p without an integer division (slow on this hot path)
     pr = np.int64(p * inv_wp)
@@ -177,7 +182,9 @@ def _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq):
         g[q] = ng
         parent[q] = p
         a, b = abs(pr + dr - t_rc[0]), abs(pc + dc - t_rc[1])
-        ck[m] = _priority(ng, max(a, b) + (diag - 1.0) * min(a, b), weight, greedy, fscale)
+        # xor with _TIE_MASK maps tie bits t to _TIE_MASK - t: the opposite preference.
+        ck[m] = (_priority(ng, max(a, b) + (diag - 1.0) * min(a, b), weight, greedy, fscale)
+                 ^ tie_xor) & tie_and
         cq[m] = q
         if ck[m] < ck[best]:
             best = m
@@ -343,9 +350,14 @@ def _check_grid(grid, ndim: int) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.bool_)
 
 
-def _options(shape, diagonal_cost, corner_cutting, weight, greedy) -> tuple:
-    """Checked options as the kernel takes them: (diag, cc, weight, greedy, fscale)."""
+def _options(shape, diagonal_cost, corner_cutting, weight, greedy,
+             tie_break: str = "large_g") -> tuple:
+    """Checked options as the kernel takes them: (diag, cc, weight, greedy, tie_xor,
+    tie_and, fscale)."""
     diagonal_cost, weight = float(diagonal_cost), float(weight)
+    if tie_break not in TIE_BREAKS:
+        raise PlanningInputError(f"tie_break must be one of {', '.join(TIE_BREAKS)}, got "
+                                 f"{tie_break!r}")
     if not 1.0 <= diagonal_cost <= 2.0:  # the octile heuristic is exact only in [1, 2]
         raise PlanningInputError(f"diagonal_cost must be in [1, 2], got {diagonal_cost}")
     if not (weight >= 0.0 and math.isfinite(weight)):
@@ -355,7 +367,9 @@ def _options(shape, diagonal_cost, corner_cutting, weight, greedy) -> tuple:
     h, w = shape
     f_max = 2.0 * (h + w) + (0.0 if greedy else 2.0 * h * w + weight * 2.0 * (h + w))
     fscale = 2.0 ** (62 - _TIE_BITS - math.ceil(math.log2(f_max + 2.0)))
-    return diagonal_cost, bool(corner_cutting), weight, bool(greedy), fscale
+    tie_xor, tie_and = TIE_BREAKS[tie_break]
+    return (diagonal_cost, bool(corner_cutting), weight, bool(greedy), np.int64(tie_xor),
+            np.int64(tie_and), fscale)
 
 
 def _as_cells(name: str, cells, n: int | None = None) -> np.ndarray:
@@ -395,14 +409,18 @@ def _check_batch_cells(grids3, starts, goals, active) -> None:
 
 
 def plan(grid, start, goal, *, diagonal_cost: float = math.sqrt(2), corner_cutting: bool = False,
-         weight: float = 1.0, greedy: bool = False, return_masks: bool = False) -> PlanResult:
+         weight: float = 1.0, greedy: bool = False, tie_break: str = "large_g",
+         return_masks: bool = False) -> PlanResult:
     """Shortest 8-connected path from start to goal on ``grid`` (True = obstacle).
 
     ``weight`` scales the heuristic (0 = Dijkstra, > 1 = weighted A*); ``greedy`` ranks
-    by the heuristic alone. Ties prefer larger g. Raises PlanningInputError for bad input.
+    by the heuristic alone. ``tie_break`` orders entries of equal priority: "large_g"
+    (nearer the goal first), "small_g" (the opposite) or "none" (heap order); it changes
+    the cells searched, not the length found by exact A*. Raises PlanningInputError for
+    bad input.
     """
     grid = _check_grid(grid, 2)
-    options = _options(grid.shape, diagonal_cost, corner_cutting, weight, greedy)
+    options = _options(grid.shape, diagonal_cost, corner_cutting, weight, greedy, tie_break)
     start, goal = _as_cells("start", start), _as_cells("goal", goal)
     _check_cell("start", start, grid)
     _check_cell("goal", goal, grid)
@@ -417,7 +435,7 @@ def plan(grid, start, goal, *, diagonal_cost: float = math.sqrt(2), corner_cutti
 
 def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = None,
                diagonal_cost: float = math.sqrt(2), corner_cutting: bool = False,
-               weight: float = 1.0, greedy: bool = False,
+               weight: float = 1.0, greedy: bool = False, tie_break: str = "large_g",
                return_masks: bool = True) -> BatchPlanResult:
     """``plan`` for N queries in one compiled loop; grids (N, H, W) or one shared (H, W).
 
@@ -434,7 +452,7 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
     active = np.ones(n, np.bool_) if active is None else np.asarray(active, np.bool_)
     if active.shape != (n,):
         raise PlanningInputError(f"active must have shape ({n},), got {active.shape}")
-    options = _options((h, w), diagonal_cost, corner_cutting, weight, greedy)
+    options = _options((h, w), diagonal_cost, corner_cutting, weight, greedy, tie_break)
     _check_batch_cells(grids3, starts, goals, active)
     max_path_len = h * w if max_path_len is None else int(max_path_len)
     if max_path_len < 0:
@@ -469,7 +487,8 @@ class CallbackResult(NamedTuple):
 
 def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
                   diagonal_cost: float = math.sqrt(2), corner_cutting: bool = False,
-                  weight: float = 1.0, greedy: bool = False) -> CallbackResult:
+                  weight: float = 1.0, greedy: bool = False,
+                  tie_break: str = "large_g") -> CallbackResult:
     """``plan`` for one query as a host callback: usable inside jit, vmap and lax loops.
 
     An inactive query (``active`` False) is skipped. A bad active query raises
@@ -484,9 +503,9 @@ def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
             f"goal (2,), active (); got {grid.shape}, {start.shape}, {goal.shape}, "
             f"{active.shape}")
     h, w = grid.shape
-    _options((h, w), diagonal_cost, corner_cutting, weight, greedy)  # fail at trace time
+    _options((h, w), diagonal_cost, corner_cutting, weight, greedy, tie_break)  # fail now
     options = dict(diagonal_cost=diagonal_cost, corner_cutting=corner_cutting, weight=weight,
-                   greedy=greedy)
+                   greedy=greedy, tie_break=tie_break)
     float_dtype = jnp.asarray(0.0).dtype
     scalar = functools.partial(jax.ShapeDtypeStruct, ())
     shapes = CallbackResult(

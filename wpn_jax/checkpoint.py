@@ -33,9 +33,17 @@ from wpn_jax.errors import WpnError
 CONFIG_FILE = "config.json"
 # Fields that change no trained bit of what is already saved: more epochs continue a
 # run; logging, stopping and evaluation settings do not touch the trajectory.
+# Fields that extend or watch a run rather than change what it has trained so far (a DAgger
+# round is a phase after the kernel's own; raising dagger_rounds continues a finished run).
 IGNORED = ("name", "eval", "train.cae_epochs", "train.view_epochs", "train.map_epochs",
-           "train.checkpoint_every_steps", "train.stop_after_steps", "train.progress")
+           "train.dagger_rounds", "train.dagger_epochs", "train.dagger_learning_rate",
+           "train.val_rollout_queries", "train.checkpoint_every_steps",
+           "train.stop_after_steps", "train.progress")
 MODELS = ("cae", "view", "map")
+# Fields of the kernels' training alone: the CAE of a config that differs only in these
+# is that config's CAE (import_weights takes it).
+CAE_INDEPENDENT = ("train.hidden_size", "train.batch_size", "train.learning_rate",
+                   "train.grad_clip_norm", "train.lr_schedule")
 # The shipped weights of config NAME live in WEIGHTS_DIR / NAME (eval.py's default).
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 # Copied beside exported weights: how they were trained.
@@ -70,7 +78,7 @@ def config_differences(saved: dict, config: dict) -> list[str]:
 
 def save_or_check_config(workdir: Path, config: ml_collections.ConfigDict) -> None:
     """Write ``config.json`` in a new workdir; in an old one, fail if fields that matter
-    differ (then the checkpoints there belong to another experiment)."""
+    differ (then the checkpoints there belong to another experiment), else update it."""
     path = Path(workdir) / CONFIG_FILE
     cfg = config.to_dict()
     if path.exists():
@@ -83,7 +91,10 @@ def save_or_check_config(workdir: Path, config: ml_collections.ConfigDict) -> No
         if diff:
             raise CheckpointError(f"{workdir} holds a run of another config; differing "
                                   f"fields: {'; '.join(diff)} (use another --workdir)")
-        return
+        if saved == json.loads(json.dumps(cfg)):
+            return
+        # Only fields that extend the run differ (more DAgger rounds, other epochs): the
+        # saved config follows, so that loading the run finds its last phase.
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(cfg, indent=1, sort_keys=True))
 
@@ -126,6 +137,30 @@ class ModelCheckpoints:
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
+
+    @staticmethod
+    def read_meta(workdir: Path, name: str) -> dict | None:
+        """The meta data of model ``name``'s last checkpoint in ``workdir``; None if it has
+        none or it cannot be read (restoring it then reports the damage)."""
+        if not (Path(workdir) / "checkpoints" / name).is_dir():
+            return None
+        ckpt = ModelCheckpoints(workdir, name)
+        try:
+            step = ckpt.latest_step()
+            if step is None:
+                return None
+            meta = ckpt.manager.restore(step, args=ocp.args.Composite(
+                meta=ocp.args.JsonRestore()))["meta"]
+            return meta if isinstance(meta, dict) else None
+        except Exception:  # orbax raises many types for a damaged directory
+            return None
+        finally:
+            ckpt.close()
+
+    @staticmethod
+    def finished(workdir: Path, name: str) -> bool:
+        """Whether model ``name`` of ``workdir`` has a checkpoint of finished training."""
+        return bool((ModelCheckpoints.read_meta(workdir, name) or {}).get("done"))
 
     def save(self, step: int, state, meta: dict) -> None:
         """Save and wait; Ctrl-C during the save takes effect after it."""
@@ -171,20 +206,31 @@ def _abstract_model(config, name: str):
 
 
 def _restore_run_model(workdir: Path, config, name: str):
-    """(model, meta) from the last training checkpoint of ``name``; None if it has none."""
+    """(model, meta) of model ``name`` of a training run; None if it has no checkpoint.
+    The model is a kernel's best epoch by validation rollouts where the run kept one
+    (``training.best_phases``), else the last checkpoint of its last phase; meta is the
+    last phase's (``done``: training finished)."""
     from wpn_jax import training
 
-    ckpt = ModelCheckpoints(workdir, name)
+    last = ModelCheckpoints(workdir, training.final_phase(config, name))
     try:
-        if ckpt.latest_step() is None:
+        if last.latest_step() is None:
             return None
         graphdef, params, stats = _abstract_model(config, name)
         like = jax.eval_shape(lambda p, s: training.init_state_like(config, name, p, s),
                               params, stats)
-        state, meta = ckpt.restore(like)
-        return nnx.merge(graphdef, state["params"], state["batch_stats"]), meta
+        state, meta = last.restore(like)  # meta: how far training got
     finally:
-        ckpt.close()
+        last.close()
+    for best in training.best_phases(config, name):  # the run's selected epoch, if any
+        if ModelCheckpoints.read_meta(workdir, best) is not None:
+            ckpt = ModelCheckpoints(workdir, best)
+            try:
+                state = ckpt.restore(like)[0]
+            finally:
+                ckpt.close()
+            break
+    return nnx.merge(graphdef, state["params"], state["batch_stats"]), meta
 
 
 def _restore_exported_model(directory: Path, config, name: str):
@@ -242,17 +288,25 @@ def export_weights(workdir, dest, models=MODELS) -> Path:
                      f"stopped in epoch {meta['epoch'] + 1}, step {meta['step']}")
             raise CheckpointError(f"{workdir}: model {name} has not finished training "
                                   f"({state}); rerun python train.py to finish it")
-        trained[name] = restored[0]
+        _, params, stats = nnx.split(restored[0], nnx.Param, nnx.BatchStat)
+        trained[name] = {"params": params, "batch_stats": stats}
+    return write_export(workdir, dest, trained, RUN_RECORDS)
+
+
+def write_export(workdir, dest, trees: dict, records) -> Path:
+    """Exported weights: each of ``trees`` (name -> pytree of arrays) saved as
+    ``dest/<name>``, beside run ``workdir``'s config and those of its ``records`` that
+    exist. ``dest`` appears whole or not at all: it is written beside and renamed."""
+    workdir, dest = Path(workdir), Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
     try:
         checkpointer = ocp.StandardCheckpointer()
-        for name, model in trained.items():
-            _, params, stats = nnx.split(model, nnx.Param, nnx.BatchStat)
-            checkpointer.save((tmp / name).resolve(), {"params": params, "batch_stats": stats})
+        for name, tree in trees.items():
+            checkpointer.save((tmp / name).resolve(), tree)
         checkpointer.wait_until_finished()
         shutil.copy(workdir / CONFIG_FILE, tmp / CONFIG_FILE)
-        for record in RUN_RECORDS:
+        for record in records:
             if (workdir / record).exists():
                 shutil.copy(workdir / record, tmp / record)
         if dest.exists():
@@ -262,3 +316,52 @@ def export_weights(workdir, dest, models=MODELS) -> Path:
         if tmp.exists():
             shutil.rmtree(tmp)
     return dest
+
+
+def import_weights(source, workdir, config, models=MODELS) -> list[str]:
+    """Start training run ``workdir`` from exported weights ``source`` (e.g. the shipped
+    ``weights/<config>``): each of ``models`` found there becomes a finished checkpoint
+    (parameters and statistics, a fresh optimizer), so that training goes on with what
+    follows it (a DAgger round, a model not in ``source``); weights trained with R DAgger
+    rounds become phase R (``view-daggerR``). ``source``'s config must be
+    ``config`` in the fields that matter; where they differ in ``CAE_INDEPENDENT`` fields
+    only, the CAE alone is taken. The imported models' records are copied. Models the
+    workdir already has are kept. Returns the names imported."""
+    from wpn_jax import training
+
+    source, workdir = Path(source), Path(workdir)
+    saved = load_config(source)
+    present = [name for name in models if (source / name).is_dir()]
+    diff = config_differences(saved.to_dict(), config.to_dict())
+    if [d for d in diff if not d.startswith(CAE_INDEPENDENT)]:
+        raise CheckpointError(f"{source} holds weights of another config; differing "
+                              f"fields: {'; '.join(diff)}")
+    if diff:  # the kernels differ (size, rate): the CAE serves, the kernels train anew
+        present = [name for name in present if name == "cae"]
+    save_or_check_config(workdir, config)
+    epochs = {"cae": config.train.cae_epochs, "view": config.train.view_epochs,
+              "map": config.train.map_epochs}
+    imported = []
+    for name in present:
+        # Weights trained with DAgger rounds are their last round's phase.
+        phase = training.final_phase(saved, name)
+        if phase != name:
+            epochs[name] = saved.train.dagger_epochs
+        ckpt = ModelCheckpoints(workdir, phase)
+        try:
+            if ckpt.latest_step() is not None:
+                continue
+            model = _restore_exported_model(source, saved, name)
+            _, params, stats = nnx.split(model, nnx.Param, nnx.BatchStat)
+            state = training.init_state_like(config, name, params, stats)
+            ckpt.save(0, state, {"epoch": epochs[name], "batch": 0, "step": 0, "done": True,
+                                 "imported_from": str(source)})
+            imported.append(name)
+        finally:
+            ckpt.close()
+    records = workdir / "metrics.jsonl"
+    if imported and not records.exists() and (source / "metrics.jsonl").exists():
+        lines = [line for line in (source / "metrics.jsonl").read_text().splitlines()
+                 if line and training.model_of_phase(json.loads(line)["model"]) in imported]
+        write_text_atomic(records, "".join(line + "\n" for line in lines))
+    return imported

@@ -334,6 +334,16 @@ class Dataset:
         """Demonstrations in ``split`` (reads the shards that hold the split's maps)."""
         return sum(len(self._demo_rows(i, split)) for i in self._shards_of(split))
 
+    def queries(self, split: str = "all") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The demonstrations' queries of ``split`` in stored order: (map_index (D,)
+        global, starts (D, 2), goals (D, 2))."""
+        rows = [(self.shard(i), self._demo_rows(i, split)) for i in self._shards_of(split)]
+        if not rows:
+            return np.zeros(0, np.int32), np.zeros((0, 2), np.int32), np.zeros((0, 2), np.int32)
+        return (np.concatenate([s.demo_map[r] for s, r in rows]).astype(np.int32),
+                np.concatenate([s.start[r] for s, r in rows]).astype(np.int32),
+                np.concatenate([s.goal[r] for s, r in rows]).astype(np.int32))
+
     def _shards_of(self, split: str) -> list[int]:
         return [i for i, e in enumerate(self.entries) if self._split_rows(e, split).any()]
 

@@ -97,6 +97,20 @@ def trace_output(traces, goals, seconds: float) -> PlannerOutput:
                          seconds=seconds)
 
 
+def timed_rollout(make_policy, grids, starts, goals, max_steps: int) -> PlannerOutput:
+    """A single-shot planner's output: ``make_policy() -> (step_fn, params, carry)`` (its
+    compiled parts compiled ahead by the caller) timed, then one greedy rollout, compiled
+    ahead and timed."""
+    began = time.perf_counter()
+    step_fn, params, carry = jax.block_until_ready(make_policy())
+    seconds = time.perf_counter() - began
+    rollout.precompile(step_fn, params, carry, grids, starts, goals, max_steps=max_steps)
+    began = time.perf_counter()
+    result = jax.block_until_ready(
+        rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=max_steps))
+    return trace_output(result.trace, goals, seconds + time.perf_counter() - began)
+
+
 def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:
     """A view kernel (``cae`` None) or map kernel rolled out once from start towards goal
     (the paper's single-shot "view" and "map" planners). The rollout stops at the goal,
@@ -108,15 +122,8 @@ def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:
         max_steps = max(1, int(steps_per_side * (h + w)))
         if cae is not None:
             precompile_encode(cae, n)
-        began = time.perf_counter()
-        step_fn, params, carry = kernel_policy(model, grids, cae=cae)
-        jax.block_until_ready(carry)
-        seconds = time.perf_counter() - began
-        rollout.precompile(step_fn, params, carry, grids, starts, goals, max_steps=max_steps)
-        began = time.perf_counter()
-        result = jax.block_until_ready(
-            rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=max_steps))
-        return trace_output(result.trace, goals, seconds + time.perf_counter() - began)
+        return timed_rollout(lambda: kernel_policy(model, grids, cae=cae), grids, starts,
+                             goals, max_steps)
 
     return plan
 
@@ -196,3 +203,56 @@ def default_options():
     from wpn_jax.config import shared_eval_config
 
     return shared_eval_config()
+
+
+# VIN (Tamar et al. 2016; wpn_jax.models.vin, trained by wpn_jax.vin_training).
+
+
+def vin_planner(model=None, *, weights: str | None = None,
+                steps_per_side: float = 2.0) -> Planner:
+    """The VIN rolled out greedily once (a blocked move stays; the stuck rule; at most
+    ``steps_per_side * (H + W)`` steps). ``model``: one trained VIN for every map size;
+    else the exported weights ``weights/<weights>`` (``"vin64"``: the paper's VIN64), or
+    by default ``weights/vin<S>`` for S x S maps (the paper's per-size VIN). Timed: the
+    value iteration and the rollout, not the compilation or the loading."""
+    from flax import nnx
+
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+    from wpn_jax.models.vin import policy_maps, vin_policy
+    from wpn_jax.vin_training import load_vin
+
+    loaded = {}
+
+    def model_for(h: int, w: int):
+        if model is not None:
+            return model
+        name = weights or (f"vin{h}" if h == w else None)
+        if name is None or not (WEIGHTS_DIR / name).is_dir():
+            raise ValueError(f"no VIN weights for {h}x{w} maps ({WEIGHTS_DIR / str(name)}); "
+                             "train them: python train.py --config vin<S> --export "
+                             "weights/vin<S>")
+        if name not in loaded:
+            loaded[name] = load_vin(WEIGHTS_DIR / name)[0]
+        return loaded[name]
+
+    def plan(grids, starts, goals) -> PlannerOutput:
+        grids, starts, goals = as_query_batch(grids, starts, goals)
+        n, h, w = grids.shape
+        rollout.check_cells("starts", starts, grids)
+        rollout.check_cells("goals", goals, grids)
+        vin = model_for(h, w)
+        max_steps = max(1, int(steps_per_side * (h + w)))
+        graphdef, state = nnx.split(vin)
+        policy_maps.lower(graphdef, state, jax.ShapeDtypeStruct(grids.shape, bool),
+                          jax.ShapeDtypeStruct((n, 2), np.int32)).compile()
+        return timed_rollout(lambda: vin_policy(vin, grids, starts, goals), grids, starts,
+                             goals, max_steps)
+
+    return plan
+
+
+LEARNED["VIN"] = lambda k, o: vin_planner((k or {}).get("vin"),
+                                          steps_per_side=o.steps_per_side)
+LEARNED["VIN64"] = lambda k, o: vin_planner(weights="vin64", steps_per_side=o.steps_per_side)
+# Learned planners that find their own weights (weights/vin<S>), not a config's kernels.
+OWN_WEIGHTS = ("VIN", "VIN64")

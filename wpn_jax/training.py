@@ -26,6 +26,7 @@ import optax
 from flax import nnx
 from tqdm import tqdm
 
+from wpn_jax import dagger
 from wpn_jax.atomic import write_text_atomic
 from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.features import NUM_FEATURES
@@ -34,6 +35,10 @@ from wpn_jax.models.cae import CAE, to_cae_input
 from wpn_jax.models.lstm import LSTMKernel, map_inputs
 
 MODEL_IDS = {"cae": 0, "view": 1, "map": 2}
+# The kernels' model selection: the epoch whose greedy rollouts solve the most validation
+# queries (per-step accuracy hardly moves while rollout success swings by 0.1-0.2 from
+# one epoch to the next: benchmarks/README.md).
+SELECT_BY = "val_rollout_success"
 LATENT_BATCH = 256
 
 
@@ -59,14 +64,16 @@ def _optimizer(config, name):
     return adam
 
 
-def kernel_learning_rate(config, epoch: int, epochs: int) -> float:
-    """The kernels' learning rate in ``epoch`` (0-based) of ``epochs``: constant (the
-    paper) or cosine-decayed towards 0 by the last epoch (``train.lr_schedule``)."""
+def kernel_learning_rate(config, epoch: int, epochs: int, base: float | None = None) -> float:
+    """The kernels' learning rate in ``epoch`` (0-based) of ``epochs``: ``base`` (default
+    ``train.learning_rate``) constant (the paper) or cosine-decayed towards 0 by the last
+    epoch (``train.lr_schedule``)."""
     t = config.train
+    base = float(t.learning_rate if base is None else base)
     if t.lr_schedule == "constant":
-        return float(t.learning_rate)
+        return base
     if t.lr_schedule == "cosine":
-        return float(t.learning_rate * 0.5 * (1 + np.cos(np.pi * epoch / epochs)))
+        return float(base * 0.5 * (1 + np.cos(np.pi * epoch / epochs)))
     raise ValueError(f"train.lr_schedule: {t.lr_schedule!r} is not 'constant' or 'cosine'")
 
 
@@ -223,15 +230,31 @@ def _ratio(sums) -> tuple[float, float | None]:
 
 
 def train_model(config, name: str, workdir: Path, train_batches: Callable[[int], Iterable],
-                val_batches: Callable[[], Iterable], epochs: int, logger) -> dict:
+                val_batches: Callable[[], Iterable], epochs: int, logger, *,
+                phase: str | None = None, start=None, learning_rate: float | None = None,
+                val_metrics: Callable[[dict], dict] | None = None,
+                keep_best: float | None = None) -> dict:
     """Train model ``name`` for ``epochs`` epochs, resuming from its last checkpoint.
 
     ``train_batches(epoch)`` must give the same batches every time for one epoch.
-    Returns the final state. Raises :class:`Interrupted` after saving on Ctrl-C.
+    ``phase`` names the checkpoints and log lines (default ``name``; a DAgger round of the
+    view kernel is ``view-dagger1``); ``start`` is a state to begin from (its parameters
+    and statistics, a fresh optimizer) instead of a fresh model; ``learning_rate`` the
+    kernels' base rate (default ``train.learning_rate``); ``val_metrics(state)`` extra
+    validation figures logged each epoch. With ``keep_best`` (the best score of earlier
+    phases), an epoch whose ``SELECT_BY`` figure is at least as high as every earlier
+    one is also saved as ``<phase>-best``. Returns the final state. Raises
+    :class:`Interrupted` after saving on Ctrl-C.
     """
     fns = make_train(config, name)
-    ckpt = ModelCheckpoints(workdir, name)
-    state = fns.init()
+    phase = phase or name
+    ckpt = ModelCheckpoints(workdir, phase)
+    best = keep_best
+    if keep_best is not None:
+        saved_best = ModelCheckpoints.read_meta(workdir, best_name(phase))
+        best = max(keep_best, saved_best["score"]) if saved_best else keep_best
+    state = fns.init() if start is None else init_state_like(
+        config, name, start["params"], start["batch_stats"])
     epoch, batch_done, step, done = 0, 0, 0, False
     try:
         if ckpt.latest_step() is not None:
@@ -243,7 +266,7 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
                 ckpt.save(step, state, {"epoch": epoch, "batch": 0, "step": step,
                                         "done": True})
             return state
-        logger.forget(name, after_epoch=epoch)  # lines logged past the checkpoint
+        logger.forget(phase, after_epoch=epoch)  # lines logged past the checkpoint
         every, stop_after = config.train.checkpoint_every_steps, config.train.stop_after_steps
         started = step
 
@@ -255,9 +278,9 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
             while epoch < epochs:
                 began = time.perf_counter()
                 if name != "cae":
-                    state = with_learning_rate(state, kernel_learning_rate(config, epoch,
-                                                                           epochs))
-                bar = tqdm(desc=f"{name} epoch {epoch + 1}/{epochs}", unit="batch",
+                    state = with_learning_rate(state, kernel_learning_rate(
+                        config, epoch, epochs, learning_rate))
+                bar = tqdm(desc=f"{phase} epoch {epoch + 1}/{epochs}", unit="batch",
                            disable=not config.train.progress, leave=False)
                 for i, batch in enumerate(train_batches(epoch)):
                     if i < batch_done:
@@ -281,20 +304,35 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
                 val_loss, val_acc = _ratio(val)
                 epoch, batch_done = epoch + 1, 0
                 state = {**state, "sums": jnp.zeros(3, jnp.float32)}
-                logger.log({"model": name, "epoch": epoch, "step": step,
+                extra = {} if val_metrics is None else val_metrics(state)
+                logger.log({"model": phase, "epoch": epoch, "step": step,
                             "train_loss": train_loss,
                             "train_accuracy": None if name == "cae" else train_acc,
                             "val_loss": val_loss,
                             "val_accuracy": None if name == "cae" else val_acc,
-                            "time_s": round(time.perf_counter() - began, 3)})
+                            **extra, "time_s": round(time.perf_counter() - began, 3)})
+                score = extra.get(SELECT_BY)
+                if best is not None and score is not None and score >= best:
+                    best = score  # ties go to the later, longer-trained epoch
+                    _save_best(workdir, phase, step, state, {
+                        "epoch": epoch, "batch": 0, "step": step, "done": True,
+                        "score": score})
                 save(finished=epoch >= epochs)
         except KeyboardInterrupt:
             save()
-            raise Interrupted(f"{name}: stopped at epoch {epoch + 1}, batch {batch_done} "
+            raise Interrupted(f"{phase}: stopped at epoch {epoch + 1}, batch {batch_done} "
                               f"(step {step}); checkpoint saved in {ckpt.directory}") from None
         return state
     finally:
         ckpt.close()
+
+
+def _save_best(workdir, phase, step, state, meta) -> None:
+    best = ModelCheckpoints(workdir, best_name(phase))
+    try:
+        best.save(step, state, meta)
+    finally:
+        best.close()
 
 
 class Logger:
@@ -309,14 +347,21 @@ class Logger:
     def records(self) -> list[dict]:
         if not self.path.exists():
             return []
-        return [json.loads(line) for line in self.path.read_text().splitlines() if line]
+        lines = [line for line in self.path.read_text().splitlines() if line]
+        try:
+            return [json.loads(line) for line in lines]
+        except json.JSONDecodeError:
+            # A kill mid-append can leave the last line torn: that epoch is logged again
+            # by the resumed run (its checkpoint came after the line).
+            return [json.loads(line) for line in lines[:-1]]
 
     def forget(self, name: str, after_epoch: int) -> None:
         """Drop ``name``'s lines past ``after_epoch`` (logged, then interrupted before the
         checkpoint): the resumed run logs them again."""
         rows = self.records()
         keep = [r for r in rows if r["model"] != name or r["epoch"] <= after_epoch]
-        if len(keep) != len(rows):
+        stored = self.path.read_text().splitlines() if self.path.exists() else []
+        if len(keep) != len([line for line in stored if line]):  # or a torn last line
             write_text_atomic(self.path, "".join(json.dumps(r) + "\n" for r in keep))
 
     def log(self, record: dict) -> None:
@@ -326,35 +371,45 @@ class Logger:
             from tensorboardX import SummaryWriter
 
             self._writer = SummaryWriter(str(self.workdir / "tb"))
-        for key in ("train_loss", "val_loss", "train_accuracy", "val_accuracy"):
+        for key in ("train_loss", "val_loss", "train_accuracy", "val_accuracy",
+                    "val_rollout_success"):
             if record.get(key) is not None:
                 self._writer.add_scalar(f"{record['model']}/{key}", record[key],
                                         record["epoch"])
         self._writer.flush()
-        self.plot(record["model"])
+        self.plot(model_of_phase(record["model"]))
 
     def plot(self, name: str) -> None:
+        """``curves_<name>.png``: every phase of model ``name`` end to end (DAgger rounds
+        after the kernel's own epochs, split by dotted lines)."""
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        rows = [r for r in self.records() if r["model"] == name]
-        epochs = [r["epoch"] for r in rows]
+        rows = [r for r in self.records() if model_of_phase(r["model"]) == name]
+        x = np.arange(1, len(rows) + 1)
+        starts = [i for i in range(1, len(rows)) if rows[i]["model"] != rows[i - 1]["model"]]
         has_accuracy = name != "cae"  # the auto-encoder has a loss only
         fig, axes = plt.subplots(1, 1 + has_accuracy, figsize=(4.5 * (1 + has_accuracy), 3.5),
                                  squeeze=False)
         axes = axes[0]
-        axes[0].plot(epochs, [r["train_loss"] for r in rows], label="train")
-        axes[0].plot(epochs, [r["val_loss"] for r in rows], label="validation")
+        axes[0].plot(x, [r["train_loss"] for r in rows], label="train")
+        axes[0].plot(x, [r["val_loss"] for r in rows], label="validation")
         axes[0].set(xlabel="epoch", ylabel="MSE" if name == "cae" else "cross-entropy",
                     title=f"{name} loss")
-        axes[0].legend()
         if has_accuracy:
-            axes[1].plot(epochs, [r["val_accuracy"] for r in rows], label="validation")
-            axes[1].plot(epochs, [r["train_accuracy"] for r in rows], label="train")
-            axes[1].legend()
-            axes[1].set(xlabel="epoch", ylabel="accuracy", title=f"{name} accuracy")
+            axes[1].plot(x, [r["val_accuracy"] for r in rows], label="validation")
+            axes[1].plot(x, [r["train_accuracy"] for r in rows], label="train")
+            rolled = [(i, r["val_rollout_success"]) for i, r in zip(x, rows, strict=True)
+                      if r.get("val_rollout_success") is not None]
+            if rolled:
+                axes[1].plot(*zip(*rolled, strict=True), label="validation rollout success")
+            axes[1].set(xlabel="epoch", ylabel="accuracy / success", title=f"{name} accuracy")
+        for ax in axes:
+            for i in starts:
+                ax.axvline(i + 0.5, color="gray", linestyle=":", linewidth=1)
+            ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(self.workdir / f"curves_{name}.png", dpi=80)
         plt.close(fig)
@@ -364,9 +419,162 @@ class Logger:
             self._writer.close()
 
 
+def phase_name(name: str, dagger_round: int) -> str:
+    """Checkpoint / log name of a kernel's training phase: ``view``, then ``view-dagger1``
+    ... for the DAgger rounds (:mod:`wpn_jax.dagger`)."""
+    return name if dagger_round == 0 else f"{name}-dagger{dagger_round}"
+
+
+def model_of_phase(phase: str) -> str:
+    return phase.split("-dagger")[0]
+
+
+def best_name(phase: str) -> str:
+    """Checkpoint name of a phase's best epoch so far (``SELECT_BY``)."""
+    return f"{phase}-best"
+
+
+def best_phases(config, name: str) -> list[str]:
+    """Best-epoch checkpoint names of model ``name``'s phases, the last phase first: the
+    first that exists holds the run's best epoch (each is saved only when it is at least
+    as good as every earlier phase's)."""
+    if name == "cae":
+        return []
+    return [best_name(phase_name(name, r))
+            for r in reversed(range(config.train.get("dagger_rounds", 0) + 1))]
+
+
+def final_phase(config, name: str) -> str:
+    """The phase whose parameters are model ``name``'s trained result."""
+    rounds = config.train.get("dagger_rounds", 0) if name != "cae" else 0
+    return phase_name(name, rounds)
+
+
+def demo_sequences(dataset, split: str) -> dagger.Sequences:
+    """Every demonstration of ``split`` in memory, in stored order."""
+    parts = [dagger.Sequences(b.features, b.actions, b.mask, b.map_index)
+             for b in dataset.iterate_batches(1024, None, split=split)]
+    seqs = dagger.Sequences.concat(parts)
+    keep = seqs.map_index >= 0  # the last batch's padding rows
+    return dagger.Sequences(seqs.features[keep], seqs.actions[keep], seqs.mask[keep],
+                            seqs.map_index[keep])
+
+
+def memory_batches(seqs: dagger.Sequences, batch_size: int, key, latents=None):
+    """Shuffled full (features, actions, mask, latents-or-None) batches of ``seqs``."""
+    rng = np.random.default_rng(jax.random.key_data(key).tolist())
+    for feats, actions, mask, map_index in seqs.batches(batch_size, rng):
+        yield feats, actions, mask, None if latents is None else latents[map_index]
+
+
+def train_kernel(config, name: str, workdir: Path, dataset, logger, cae=None,
+                 latents=None) -> dict:
+    """The ``view`` (``cae`` None) or ``map`` kernel: trained on the demonstrations, then
+    ``train.dagger_rounds`` rounds of DAgger, round r for ``train.dagger_epochs`` epochs
+    on the demonstrations plus the recovery sequences of every round so far. Each phase
+    hands on its selected model (the best epoch so far by ``SELECT_BY`` when
+    ``train.val_rollout_queries`` > 0, else its last): round r's data are its rollouts,
+    and round r starts from its parameters. Finished phases are restored, not retrained;
+    a run that begins at a later phase (weights imported with
+    :func:`wpn_jax.checkpoint.import_weights`) lacks the data of the phases it never had.
+    Returns the selected model's state."""
+    t = config.train
+    grids = dataset.maps("all")
+    val_index, val_starts, val_goals = (q[:t.val_rollout_queries] for q in dataset.queries("val"))
+    rollout_steps = max(1, int(config.eval.steps_per_side * (dataset.height + dataset.width)))
+    fns = make_train(config, name)
+    select = len(val_index) > 0
+
+    def val_metrics(state) -> dict:
+        if not select:
+            return {}
+        solved = dagger.rollout_success(to_model(fns, state), grids[val_index], val_starts,
+                                        val_goals, max_steps=rollout_steps, cae=cae)
+        return {SELECT_BY: round(solved, 4)}
+
+    def val_batches():
+        return sequence_batches(dataset, t.batch_size, "val", latents=latents)
+
+    def restore(phase):  # a finished phase: train_model restores it and returns
+        return train_model(config, name, workdir, lambda e: iter(()), val_batches, 0, logger,
+                           phase=phase)
+
+    phases = [phase_name(name, r) for r in range(t.dagger_rounds + 1)]
+
+    def best_before(r):  # (score, checkpoint name) of the best epoch in phases < r
+        for phase in reversed(phases[:r]):
+            meta = ModelCheckpoints.read_meta(workdir, best_name(phase))
+            if meta is not None:
+                return meta["score"], best_name(phase)
+        return -np.inf, None
+
+    def handed_on(r, state):  # the model phase r hands on
+        best = best_before(r + 1)[1] if select else None
+        if best is None:
+            return state
+        ckpt = ModelCheckpoints(workdir, best)
+        try:
+            return ckpt.restore(fns.init())[0]
+        finally:
+            ckpt.close()
+
+    finished = [ModelCheckpoints.finished(workdir, p) for p in phases]
+    latest = max((r for r, done in enumerate(finished) if done), default=-1)
+    if latest == len(phases) - 1:  # done before: no recovery data to recompute
+        return handed_on(latest, restore(phases[-1]))
+    state, train, queries = None, None, None
+    for r, phase in enumerate(phases):
+        if r > 0 and state is not None:
+            if train is None:
+                train, queries = demo_sequences(dataset, "train"), dataset.queries("train")
+            train = dagger.Sequences.concat([train, _recovery(config, dataset, fns, state,
+                                                              grids, queries, phase, cae)])
+        keep_best = best_before(r)[0] if select else None
+        if r < latest:  # only for round r + 1's data
+            state = restore(phase) if finished[r] else None
+        elif r == latest:
+            state = restore(phase)
+        elif r == 0:
+            state = train_model(
+                config, name, workdir,
+                lambda e: sequence_batches(dataset, t.batch_size, "train",
+                                           epoch_key(config, name, e), latents),
+                val_batches, t.view_epochs if name == "view" else t.map_epochs, logger,
+                val_metrics=val_metrics, keep_best=keep_best)
+        else:
+            def batches(e, data=train, r=r):
+                return memory_batches(data, t.batch_size,
+                                      jax.random.fold_in(epoch_key(config, name, e), r), latents)
+
+            state = train_model(config, name, workdir, batches, val_batches, t.dagger_epochs,
+                                logger, phase=phase, start=state,
+                                learning_rate=t.dagger_learning_rate, val_metrics=val_metrics,
+                                keep_best=keep_best)
+        if state is not None:
+            state = handed_on(r, state)
+    return state
+
+
+def _recovery(config, dataset, fns, state, grids, queries, phase, cae) -> dagger.Sequences:
+    """The recovery sequences of the model in ``state`` on the training queries."""
+    map_index, starts, goals = queries
+    try:
+        with tqdm(total=len(starts), desc=f"{phase}: recovery rollouts", unit="query",
+                  disable=not config.train.progress, leave=False) as bar:
+            return dagger.recovery_sequences(
+                to_model(fns, state), grids[map_index], starts, goals, map_index,
+                steps=dataset.max_steps, cae=cae, ray_cap=dataset.config["ray_cap"],
+                dist_cap=dataset.config["dist_cap"], progress=bar)
+    except KeyboardInterrupt:
+        # Nothing to save: the data are remade from the saved phases on the rerun.
+        raise Interrupted(f"{phase}: stopped during its recovery rollouts; every finished "
+                          "phase is saved") from None
+
+
 def run(config, workdir, dataset, models=("cae", "view", "map")) -> dict:
     """Train ``models`` in the order CAE -> latents -> view -> map; finished ones are
-    skipped (restored). Returns {name: final state}. Raises :class:`Interrupted`."""
+    skipped (restored). Returns {name: final state} (a kernel's last DAgger phase).
+    Raises :class:`Interrupted`."""
     from wpn_jax.checkpoint import save_or_check_config
 
     workdir = Path(workdir)
@@ -382,20 +590,11 @@ def run(config, workdir, dataset, models=("cae", "view", "map")) -> dict:
                 lambda e: cae_batches(train_x, t.cae_batch_size, epoch_key(config, "cae", e)),
                 lambda: cae_batches(val_x, t.cae_batch_size), t.cae_epochs, logger)
         if "view" in models:
-            out["view"] = train_model(
-                config, "view", workdir,
-                lambda e: sequence_batches(dataset, t.batch_size, "train",
-                                           epoch_key(config, "view", e)),
-                lambda: sequence_batches(dataset, t.batch_size, "val"), t.view_epochs, logger)
+            out["view"] = train_kernel(config, "view", workdir, dataset, logger)
         if "map" in models:
             cae = to_model(make_train(config, "cae"), out["cae"])
             latents = compute_latents(cae, dataset.maps("all"))
-            out["map"] = train_model(
-                config, "map", workdir,
-                lambda e: sequence_batches(dataset, t.batch_size, "train",
-                                           epoch_key(config, "map", e), latents),
-                lambda: sequence_batches(dataset, t.batch_size, "val", latents=latents),
-                t.map_epochs, logger)
+            out["map"] = train_kernel(config, "map", workdir, dataset, logger, cae, latents)
     finally:
         logger.close()
     return out

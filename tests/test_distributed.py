@@ -1,0 +1,185 @@
+"""Sharded evaluation: the same rows in one process and on Dask workers, a worker killed
+mid-shard, resuming from stored shards, and shard stores of another run refused."""
+
+import json
+
+import numpy as np
+import pytest
+
+from wpn_jax import benchmark, distributed, planners
+from wpn_jax.config import load_config
+
+PLANNERS = ("A*", "Dijkstra", "GBFS", "WA*-2")
+
+
+def _run(shard_size=4, seed=0, planner_names=PLANNERS, **overrides):
+    config = load_config("smoke", [f"eval.seed={seed}"])
+    for key, value in overrides.items():
+        config.eval[key] = value
+    return distributed.RunSpec.make(config, planner_names, benchmark.SUITES, quick=True,
+                                    shard_size=shard_size)
+
+
+def _without_times(rows):
+    # JSON text: bit-identical floats, NaN included (NaN != NaN would hide nothing here).
+    return json.dumps([{k: v for k, v in r.items() if k != "time_per_query_s"}
+                       for r in rows])
+
+
+@pytest.fixture(scope="module")
+def local_rows():
+    return distributed.evaluate(_run(), progress=False).rows
+
+
+@pytest.fixture(scope="module")
+def client():
+    with distributed.connect(workers=2) as c:
+        yield c
+
+
+def test_shards_cover_every_query_once_with_one_shape_per_set():
+    run = _run(planner_names=("Dijkstra", "view"))
+    specs = distributed.plan_shards(run)
+    for suite in run.suites:
+        for name, query_set in distributed.suite_sets(suite, run.eval_config, True).items():
+            # Sets without optimal lengths get A* shards (the optimum), the others not.
+            extra = ("A*",) if query_set.optimal_length is None else ()
+            assert {s.planner for s in specs if s.maps == name} == {*extra, "Dijkstra", "view"}
+            for planner in (*extra, "Dijkstra", "view"):
+                mine = [s for s in specs if (s.suite, s.maps, s.planner) == (suite, name, planner)]
+                covered = np.concatenate([np.arange(s.start, s.stop) for s in mine])
+                np.testing.assert_array_equal(covered, np.arange(query_set.num_queries))
+                assert all(s.stop - s.start <= 4 for s in mine)
+                # JAX planners see one batch size per set (one compile); searches no padding.
+                padded = {s.padded for s in mine} if planner == "view" else {
+                    s.padded - (s.stop - s.start) for s in mine}
+                assert len(padded) == 1 and (planner == "view" or padded == {0})
+    # The smoke quick sets have 10 queries: at most 8 a shard, 5 + 5 need no padding
+    # (8 + 2 would pad the JAX planners' second shard with 6).
+    specs = distributed.plan_shards(_run(shard_size=8, planner_names=("view",)))
+    assert [(s.stop - s.start, s.padded) for s in specs
+            if s.maps == "8x8" and s.planner == "view"] == [(5, 5), (5, 5)]
+
+
+def test_a_set_alone_is_the_suite_s_set():
+    config = load_config("smoke").eval
+    for suite in benchmark.SUITES:
+        for query_set in benchmark.query_sets(suite, config, quick=True):
+            alone = benchmark.query_set(suite, config, query_set.name, quick=True)
+            for field in ("grids", "starts", "goals", "connected"):
+                np.testing.assert_array_equal(getattr(alone, field), getattr(query_set, field))
+    with pytest.raises(ValueError, match="no set '12x12'; its sets: 8x8, 16x16"):
+        benchmark.query_set("generalized", config, "12x12")
+
+
+def test_shard_rows_equal_whole_set_rows(local_rows):
+    # Shards of 4 queries give the rows of one batch per set (searches are per query).
+    config = load_config("smoke").eval
+    whole = distributed.evaluate(_run(shard_size=1000), progress=False).rows
+    assert _without_times(whole) == _without_times(local_rows)
+    query_set = next(benchmark.query_sets("generalized", config, quick=True))
+    out = planners.get_planner("GBFS")(query_set.grids, query_set.starts, query_set.goals)
+    row = next(r for r in local_rows if r["maps"] == query_set.name and r["planner"] == "GBFS")
+    assert row["success_rate"] == 100.0 * out.success.mean()
+
+
+def test_two_workers_give_the_local_rows_bit_for_bit(client, local_rows):
+    result = distributed.evaluate(_run(), client=client, progress=False)
+    assert _without_times(result.rows) == _without_times(local_rows)
+    assert len(result.computed) == len(distributed.plan_shards(_run()))
+
+
+def test_another_seed_gives_other_rows(local_rows):
+    other = distributed.evaluate(_run(seed=1), progress=False).rows
+    assert _without_times(other) != _without_times(local_rows)
+
+
+def test_a_worker_killed_mid_shard_loses_and_doubles_nothing(client, local_rows, tmp_path):
+    marker = tmp_path / "killed"
+    run = _run()
+    store = distributed.ShardStore(tmp_path / "shards", run, resume=False)
+    result = distributed.evaluate(run, client=client, store=store, progress=False,
+                                  fault_marker=str(marker))
+    assert marker.exists()  # a worker did die in the middle of a shard
+    assert _without_times(result.rows) == _without_times(local_rows)
+    specs = distributed.plan_shards(run)
+    assert sorted(result.computed) == sorted(s.shard_id for s in specs)
+    assert len(list((tmp_path / "shards").glob("*_*.json"))) == len(specs)
+
+
+def test_resume_computes_only_the_missing_shards(local_rows, tmp_path):
+    run = _run()
+    first = distributed.evaluate(run, store=distributed.ShardStore(tmp_path, run, resume=False),
+                                 progress=False)
+    assert first.loaded == []
+    specs = distributed.plan_shards(run)
+    lost = [specs[1], specs[7], specs[-1]]
+    for spec in lost:
+        (tmp_path / spec.file_name).unlink()
+    (tmp_path / "half-written.json.tmp").write_text("{")  # an interrupted write
+    again = distributed.evaluate(run, store=distributed.ShardStore(tmp_path, run, resume=True),
+                                 progress=False)
+    assert again.computed == [s.shard_id for s in lost]
+    assert len(again.loaded) == len(specs) - len(lost)
+    assert _without_times(again.rows) == _without_times(local_rows)
+    # Every stored float came back exactly, timings included.
+    assert json.dumps(again.rows) == json.dumps(
+        distributed.evaluate(run, store=distributed.ShardStore(tmp_path, run, resume=True),
+                             progress=False).rows)
+
+
+@pytest.mark.parametrize("changed, fragment", [
+    (dict(seed=1), "eval_config.seed: 0 in the shards, 1 now"),
+    (dict(planner_names=("A*",)), "planners: ['A*', 'Dijkstra', 'GBFS', 'WA*-2'] in the "
+                                  "shards, ['A*'] now"),
+    (dict(shard_size=5), "shard_size: 4 in the shards, 5 now"),
+])
+def test_resume_refuses_the_shards_of_another_run(tmp_path, changed, fragment):
+    distributed.ShardStore(tmp_path, _run(), resume=False)
+    with pytest.raises(distributed.DistributedError, match="differing fields") as err:
+        distributed.ShardStore(tmp_path, _run(**changed), resume=True)
+    assert fragment in str(err.value)
+
+
+def test_a_new_run_never_mixes_in_old_shards(tmp_path):
+    run = _run()
+    spec = distributed.plan_shards(run)[0]
+    store = distributed.ShardStore(tmp_path, run, resume=False)
+    store.save(spec, distributed.compute_shard(spec))
+    (tmp_path / distributed.RUN_FILE).unlink()
+    with pytest.raises(distributed.DistributedError, match="holds shards but no run.json"):
+        distributed.ShardStore(tmp_path, run, resume=True)
+    fresh = distributed.ShardStore(tmp_path, _run(seed=1), resume=False)
+    assert fresh.removed == 1
+    assert [p.name for p in tmp_path.iterdir()] == [distributed.RUN_FILE]
+
+
+def test_a_stored_shard_of_another_spec_is_refused(tmp_path):
+    run = _run()
+    first, second = distributed.plan_shards(run)[:2]
+    store = distributed.ShardStore(tmp_path, run, resume=False)
+    store.save(first, distributed.compute_shard(first))
+    (tmp_path / first.file_name).rename(tmp_path / second.file_name)
+    with pytest.raises(distributed.DistributedError, match="holds shard"):
+        store.load(second)
+
+
+@pytest.mark.parametrize("size", [0, -3, 2.5, True])
+def test_bad_shard_sizes_are_refused(size):
+    with pytest.raises(distributed.DistributedError, match=f"got {size!r}"):
+        _run(shard_size=size)
+
+
+def test_a_jax_planner_compiles_once_for_every_shard_of_a_set():
+    from wpn_jax import checkpoint, rollout
+
+    config = load_config("smoke")
+    run = distributed.RunSpec.make(config, ["view"], ["generalized"], quick=True,
+                                   weights=checkpoint.WEIGHTS_DIR / "house64", shard_size=4)
+    shards = [s for s in distributed.plan_shards(run) if s.maps == "8x8" and s.planner == "view"]
+    assert [s.stop - s.start for s in shards] == [4, 4, 2]  # the last one padded to 4
+    results = [distributed.compute_shard(shards[0])]
+    compiled = rollout.cache_size()
+    results += [distributed.compute_shard(s) for s in shards[1:]]
+    assert rollout.cache_size() == compiled  # the padded shard reused the program
+    assert [len(r["success"]) for r in results] == [4, 4, 2]

@@ -1,0 +1,457 @@
+"""A benchmark run split into shards, computed here or on a Dask cluster, and gathered.
+
+A shard is (suite, query set, planner, query range). :func:`compute_shard` computes one
+from its small, picklable :class:`ShardSpec` alone: it rebuilds the query set from the
+run's eval config (generated from the seed, or read from the bundled data) and the
+planner from the registry and the weights directory, so nothing big travels. It returns
+per-query arrays; rows are summarised from the gathered arrays, so they are the same
+(timings aside) whether the shards ran in this process or on any number of workers.
+
+Every query set is cut into equal chunks (the last one padded for the JAX planners), so
+a worker compiles each learned planner once per set shape. Finished shards can be kept
+in a :class:`ShardStore` (one JSON file each, written atomically) and reloaded by a
+resumed run. Dask reschedules the shard of a worker that died; results are keyed by
+shard id, so a shard computed twice still counts once. Every process keeps JAX's
+compiled programs on disk (:func:`enable_compile_cache`), so workers do not each pay
+for compiling the map generators and planners again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import json
+import logging
+import math
+import os
+import sys
+import urllib.parse
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import ml_collections
+import numpy as np
+from tqdm import tqdm
+
+from wpn_jax import benchmark, planners
+from wpn_jax.atomic import write_text_atomic
+from wpn_jax.errors import WpnError
+
+DEFAULT_SHARD_SIZE = 250
+CONNECT_TIMEOUT_S = 5
+RUN_FILE = "run.json"
+# Fields of a shard result that are per-query arrays (the rest: "shard", "seconds").
+ARRAYS = {"success": bool, "length": np.float64, "final_cell": np.int64,
+          "expanded": np.int64, "generated": np.int64}
+
+
+class DistributedError(WpnError, RuntimeError):
+    """A scheduler that does not answer, a shard store of another run, a lost shard."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """Everything the shards of a run depend on. ``eval_config`` is the config's ``eval``
+    section as sorted JSON (hashable, picklable, and the same text on every worker);
+    ``weights`` an absolute directory, or None when no planner is learned."""
+
+    config: str
+    eval_config: str
+    planners: tuple[str, ...]
+    suites: tuple[str, ...]
+    quick: bool
+    weights: str | None
+    shard_size: int
+
+    @classmethod
+    def make(cls, config: ml_collections.ConfigDict, planner_names: Iterable[str],
+             suites: Iterable[str], *, quick: bool = False, weights: Path | None = None,
+             shard_size: int | None = None) -> RunSpec:
+        """The run of ``planner_names`` on ``suites`` with the experiment ``config``;
+        ``shard_size`` defaults to ``config.eval.shard_size`` if set, else 250."""
+        names = tuple(planner_names)
+        size = shard_size if shard_size is not None else config.eval.get("shard_size", None)
+        size = DEFAULT_SHARD_SIZE if size is None else size
+        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+            raise DistributedError(f"shard size must be a positive integer, got {size!r}")
+        learned = any(name in planners.LEARNED for name in names)
+        return cls(config=config.name,
+                   eval_config=json.dumps(config.eval.to_dict(), sort_keys=True),
+                   planners=names, suites=tuple(suites), quick=bool(quick),
+                   weights=str(Path(weights).resolve()) if learned and weights else None,
+                   shard_size=size)
+
+    def eval(self) -> ml_collections.ConfigDict:
+        """The eval config (tuples come back as lists; nothing here minds)."""
+        return _eval_config(self.eval_config)
+
+    def as_dict(self) -> dict:
+        """The run as plain JSON data (the eval config nested, to name differing fields)."""
+        fields = dataclasses.asdict(self)
+        fields["eval_config"] = json.loads(self.eval_config)
+        fields["planners"], fields["suites"] = list(self.planners), list(self.suites)
+        return fields
+
+
+@dataclasses.dataclass(frozen=True)
+class ShardSpec:
+    """Queries ``start:stop`` of set ``maps`` of ``suite``, planned by ``planner``; the
+    planner sees ``padded`` queries (the rest repeat the last one) so that every shard of
+    a set has one shape."""
+
+    run: RunSpec
+    suite: str
+    maps: str
+    planner: str
+    start: int
+    stop: int
+    padded: int
+
+    @property
+    def shard_id(self) -> str:
+        return f"{self.suite}/{self.maps}/{self.planner}/{self.start}-{self.stop}"
+
+    @property
+    def file_name(self) -> str:
+        # Planner names hold '*' ("A*", "WA*-2"): quote every part for a plain file name.
+        parts = (self.suite, self.maps, self.planner, f"{self.start}-{self.stop}")
+        return "_".join(urllib.parse.quote(p, safe="-.") for p in parts) + ".json"
+
+    def as_dict(self) -> dict:
+        """The shard's own fields (its run is stored once per store)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name != "run"}
+
+
+@functools.lru_cache(maxsize=8)
+def _eval_config(eval_json: str) -> ml_collections.ConfigDict:
+    return ml_collections.ConfigDict(json.loads(eval_json))
+
+
+# Query sets built in this process (driver or worker), by (suite, eval JSON, quick, name):
+# a worker builds only the sets its shards need, each once.
+_SETS: dict[tuple[str, str, bool, str], benchmark.QuerySet] = {}
+_SET_NAMES: dict[tuple[str, str, bool], list[str]] = {}
+
+
+def suite_sets(suite: str, eval_json: str, quick: bool) -> dict[str, benchmark.QuerySet]:
+    """The query sets of ``suite`` by name, in the suite's order."""
+    names = _SET_NAMES.get((suite, eval_json, quick))
+    if names is None:
+        enable_compile_cache()
+        sets = list(benchmark.query_sets(suite, _eval_config(eval_json), quick))
+        for s in sets:
+            _SETS[(suite, eval_json, quick, s.name)] = s
+        names = _SET_NAMES[(suite, eval_json, quick)] = [s.name for s in sets]
+    return {name: query_set(suite, name, eval_json, quick) for name in names}
+
+
+def query_set(suite: str, name: str, eval_json: str, quick: bool) -> benchmark.QuerySet:
+    """The set ``name`` of ``suite``, built once per process."""
+    key = (suite, eval_json, quick, name)
+    if key not in _SETS:
+        enable_compile_cache()
+        _SETS[key] = benchmark.query_set(suite, _eval_config(eval_json), name, quick)
+    return _SETS[key]
+
+
+def clear_caches() -> None:
+    """Forget the query sets, weights and planners built in this process (for timings
+    that start cold; JAX's compiled programs stay)."""
+    _SETS.clear()
+    _SET_NAMES.clear()
+    _kernels.cache_clear()
+    _planner.cache_clear()
+
+
+@functools.lru_cache(maxsize=4)
+def _kernels(weights: str | None, run_planners: tuple[str, ...], bag: tuple[str, ...]):
+    return benchmark.load_weights(run_planners, Path(weights) if weights else None, bag)
+
+
+@functools.lru_cache(maxsize=32)
+def _planner(name: str, run: RunSpec) -> planners.Planner:
+    config = run.eval()
+    kernels = None
+    if name in planners.LEARNED:
+        kernels = _kernels(run.weights, run.planners, tuple(config.bag))
+    return planners.get_planner(name, kernels, config)
+
+
+def plan_shards(run: RunSpec) -> list[ShardSpec]:
+    """Every shard of ``run``, in row order: per suite and set, A* first where the set
+    has no optimal lengths (its lengths are the optimum), then the run's planners."""
+    specs = []
+    for suite in run.suites:
+        for query_set in suite_sets(suite, run.eval_config, run.quick).values():
+            names = list(run.planners)
+            if query_set.optimal_length is None and "A*" not in names:
+                names.insert(0, "A*")
+            n = query_set.num_queries
+            # Equal chunks (at most shard_size): the least padding for one shape per set.
+            count = math.ceil(n / run.shard_size)
+            size = math.ceil(n / count)
+            for name in names:
+                for start in range(0, n, size):
+                    stop = min(n, start + size)
+                    # Only the JAX planners compile per shape; padding a search is waste.
+                    padded = size if name in planners.LEARNED else stop - start
+                    specs.append(ShardSpec(run, suite, query_set.name, name, start, stop,
+                                           padded))
+    return specs
+
+
+def enable_compile_cache(directory: str | os.PathLike | None = None) -> None:
+    """Keep JAX's compiled programs on disk (``directory``, default
+    ``~/.cache/wpn_jax/jax``) unless a cache is set already (JAX_COMPILATION_CACHE_DIR).
+    Why: every worker process builds the query sets it needs, and compiling the map
+    generators is most of a small shard's time (27 s -> 4 s for the smoke sets, measured);
+    a worker then compiles what another worker, or an earlier run, compiled once."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return
+    directory = Path(directory or Path.home() / ".cache" / "wpn_jax" / "jax")
+    jax.config.update("jax_compilation_cache_dir", str(directory.expanduser()))
+
+
+def compute_shard(spec: ShardSpec, fault_marker: str | None = None) -> dict:
+    """The shard's per-query results: ``success``, ``length``, ``final_cell``,
+    ``expanded``, ``generated`` (lists, JSON-ready) and ``seconds`` (its share of the
+    planner's wall time). ``fault_marker`` is for tests: if that file does not exist
+    yet, create it and kill this process (a worker dying mid-shard)."""
+    if fault_marker is not None:
+        try:  # O_EXCL: of workers racing here, one dies
+            os.close(os.open(fault_marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            os._exit(17)
+        except FileExistsError:
+            pass
+    enable_compile_cache()
+    queries = query_set(spec.suite, spec.maps, spec.run.eval_config, spec.run.quick)
+    rows = np.arange(spec.start, spec.stop)
+    rows = np.concatenate([rows, np.full(spec.padded - len(rows), spec.stop - 1)])
+    grids = queries.grids if queries.grids.ndim == 2 else queries.grids[rows]
+    out = _planner(spec.planner, spec.run)(grids, queries.starts[rows], queries.goals[rows])
+    n = spec.stop - spec.start
+    result = {field: np.asarray(getattr(out, field))[:n].astype(kind).tolist()
+              for field, kind in ARRAYS.items()}
+    result["shard"] = spec.shard_id
+    result["seconds"] = float(out.seconds) * n / spec.padded  # padding is not the set's
+    return result
+
+
+class ShardStore:
+    """Finished shards of one run in ``directory``: ``run.json`` (the :class:`RunSpec`)
+    and one JSON file per shard (its spec and results; floats round-trip exactly)."""
+
+    def __init__(self, directory: Path, run: RunSpec, *, resume: bool):
+        """Open ``directory`` for ``run``. ``resume``: keep its shards, refusing a store of
+        another run (naming the fields that differ); otherwise its old shards are
+        removed, so that a new run never mixes in another's."""
+        self.directory = Path(directory)
+        self.run = run
+        self.removed = 0
+        path = self.directory / RUN_FILE
+        if path.exists() and resume:
+            try:
+                saved = json.loads(path.read_text())
+            except (OSError, ValueError) as err:
+                raise DistributedError(f"{path}: unreadable ({err}); remove "
+                                       f"{self.directory} to start over") from None
+            diff = _differences(saved, run.as_dict())
+            if diff:
+                raise DistributedError(f"--resume: {self.directory} holds shards of another "
+                                       f"run; differing fields: {'; '.join(diff)} (rerun "
+                                       "without --resume to start over)")
+        elif resume and any(self.directory.glob("*_*.json")):
+            raise DistributedError(f"--resume: {self.directory} holds shards but no "
+                                   f"{RUN_FILE} to say of which run; remove it to start over")
+        elif self.directory.exists():
+            for old in [*self.directory.glob("*.json"), *self.directory.glob("*.tmp")]:
+                self.removed += old.suffix == ".json" and old.name != RUN_FILE
+                old.unlink()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps(run.as_dict(), indent=1, sort_keys=True) + "\n")
+
+    def load(self, spec: ShardSpec) -> dict | None:
+        """The stored result of ``spec``, or None if it is not finished."""
+        path = self.directory / spec.file_name
+        if not path.exists():
+            return None
+        try:
+            stored = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise DistributedError(f"{path}: unreadable ({err})") from None
+        if stored.get("spec") != spec.as_dict():
+            raise DistributedError(f"{path}: holds shard {stored.get('spec')}, expected "
+                                   f"{spec.as_dict()}")
+        return stored["result"]
+
+    def save(self, spec: ShardSpec, result: dict) -> None:
+        write_text_atomic(self.directory / spec.file_name,
+                          json.dumps({"spec": spec.as_dict(), "result": result}) + "\n")
+
+
+def _flatten(tree, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _differences(saved: dict, now: dict) -> list[str]:
+    old, new = _flatten(saved), _flatten(now)
+    return [f"{k}: {old.get(k)!r} in the shards, {new.get(k)!r} now"
+            for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """A finished run: its rows, and which shards were computed or loaded from a store."""
+
+    rows: list[dict]
+    computed: list[str]
+    loaded: list[str]
+
+
+def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
+             progress: bool = True, fault_marker: str | None = None,
+             figures_dir: Path | None = None) -> Evaluation:
+    """Every shard of ``run`` (from ``store`` where finished; else computed in this process,
+    or on the Dask ``client``'s workers), gathered into one row per (suite, set, planner),
+    and a figure per set in ``figures_dir`` when given."""
+    specs = plan_shards(run)
+    results, loaded = {}, []
+    if store is not None:
+        for spec in specs:
+            stored = store.load(spec)
+            if stored is not None:
+                results[spec.shard_id] = stored
+                loaded.append(spec.shard_id)
+    todo = [spec for spec in specs if spec.shard_id not in results]
+
+    def finished(spec: ShardSpec, result: dict) -> None:
+        if result["shard"] != spec.shard_id:
+            raise DistributedError(f"shard {spec.shard_id} came back as {result['shard']}")
+        if store is not None:
+            store.save(spec, result)
+        results[spec.shard_id] = result  # by id: a shard computed twice counts once
+
+    with tqdm(total=len(specs), initial=len(loaded), desc="shards", unit="shard",
+              disable=not progress) as bar:
+        if client is None:
+            for spec in todo:
+                bar.set_postfix_str(f"{spec.suite} {spec.maps} {spec.planner}")
+                finished(spec, compute_shard(spec, fault_marker))
+                bar.update()
+        else:
+            _run_on_client(client, todo, fault_marker, finished, bar)
+    computed = [spec.shard_id for spec in todo]
+    return Evaluation(gather_rows(run, specs, results, figures_dir), computed, loaded)
+
+
+def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callable,
+                   bar) -> None:
+    from distributed import as_completed
+
+    # pure=False: every run computes afresh. retries: a shard that raised (say, a worker
+    # out of memory) runs again; a worker that died has its shard rescheduled by Dask.
+    futures = {client.submit(compute_shard, spec, fault_marker, key=f"shard-{spec.shard_id}",
+                             pure=False, retries=2): spec for spec in todo}
+    for future in as_completed(futures):
+        spec = futures[future]
+        try:
+            result = future.result()
+        except WpnError:
+            raise
+        except Exception as err:  # noqa: BLE001 (say which shard, keep what finished)
+            # KilledWorker (it took down more workers than Dask allows), an unpicklable
+            # error...: the shards finished so far are stored; --resume continues.
+            raise DistributedError(f"shard {spec.shard_id} failed on the cluster "
+                                   f"({type(err).__name__}: {err})") from None
+        finished(spec, result)
+        bar.set_postfix_str(f"{spec.suite} {spec.maps} {spec.planner}")
+        bar.update()
+
+
+def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
+                figures_dir: Path | None = None) -> list[dict]:
+    """One row per (suite, set, planner of the run) from the shards' per-query results;
+    the A* shards give the optimum of sets without one. Checks that every query of every
+    set was computed exactly once."""
+    groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
+    for spec in specs:
+        groups.setdefault((spec.suite, spec.maps, spec.planner), []).append(spec)
+    rows = []
+    for suite in run.suites:
+        for query_set in suite_sets(suite, run.eval_config, run.quick).values():
+            outputs = {name: _concatenate(query_set, groups[(suite, query_set.name, name)],
+                                          results)
+                       for name in dict.fromkeys(s.planner for s in specs
+                                                 if (s.suite, s.maps) == (suite, query_set.name))}
+            optimal = (query_set.optimal_length if query_set.optimal_length is not None
+                       else outputs["A*"].length)
+            rows += [benchmark.summarise(query_set, name, outputs[name], optimal)
+                     for name in run.planners]
+            if figures_dir is not None:
+                figures_dir.mkdir(parents=True, exist_ok=True)
+                benchmark.save_query_figure(query_set, run.planners, optimal,
+                                            figures_dir / f"{suite}-{query_set.name}.png")
+    return rows
+
+
+def _concatenate(query_set, specs: list[ShardSpec], results: dict) -> planners.PlannerOutput:
+    specs = sorted(specs, key=lambda s: s.start)
+    covered = [(s.start, s.stop) for s in specs]
+    expected = list(zip([0] + [b for _, b in covered[:-1]], [b for _, b in covered],
+                        strict=True))
+    if covered != expected or covered[-1][1] != query_set.num_queries:
+        raise DistributedError(f"shards of {specs[0].suite} {specs[0].maps} "
+                               f"{specs[0].planner} do not cover its "
+                               f"{query_set.num_queries} queries once: {covered}")
+    missing = [s.shard_id for s in specs if s.shard_id not in results]
+    if missing:
+        raise DistributedError(f"shards never finished: {', '.join(missing)}")
+    parts = [results[s.shard_id] for s in specs]
+    arrays = {field: np.concatenate([np.asarray(p[field], kind) for p in parts])
+              for field, kind in ARRAYS.items()}
+    arrays["final_cell"] = arrays["final_cell"].reshape(-1, 2)
+    return planners.PlannerOutput(**arrays, seconds=sum(p["seconds"] for p in parts))
+
+
+@contextlib.contextmanager
+def connect(scheduler: str | None = None, workers: int | None = None):
+    """A Dask client (a context manager): on the scheduler at ``scheduler``
+    (``tcp://HOST:PORT``; one that does not answer within CONNECT_TIMEOUT_S is a
+    DistributedError naming it), or on a new LocalCluster of ``workers`` processes with
+    one thread each, closed on exit."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except Exception as err:  # noqa: BLE001 (whatever failed, no scheduler is there)
+            # Not only OSError: something else listening on the port makes Dask fail to
+            # decode its answer (seen: a 3 EiB allocation), which is no scheduler either.
+            detail = f"{type(err).__name__}: {err}"[:200]
+            raise DistributedError(f"no Dask scheduler answered at {scheduler!r} within "
+                                   f"{CONNECT_TIMEOUT_S} s ({detail})") from None
+        with client:
+            if not client.scheduler_info().get("workers"):
+                # Not an error: SLURM workers, say, may still be queued. But say so.
+                print(f"the Dask scheduler at {scheduler} has no workers yet; the shards "
+                      "wait for them", file=sys.stderr)
+            yield client
+        return
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise DistributedError(f"workers must be a positive integer, got {workers!r}")
+    # Logs at ERROR only: closing under load makes Dask log lost connections at INFO /
+    # WARNING with tracebacks that are no failure.
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        yield client

@@ -1,0 +1,364 @@
+"""Training of the VIN on A* demonstrations, its checkpoints and its exported weights.
+
+A demonstration (map, goal, optimal path c_0 .. c_L) gives L labelled states: the agent at
+c_t should take the action c_t -> c_{t+1}. The VIN's q maps depend on the map and goal
+only, so each demonstration is one forward pass (vmapped over the batch's maps) read at
+all its cells; the loss is the cross-entropy averaged over every labelled state of the
+batch (as if states were sampled one by one). The demonstrations come from the project's
+dataset format (:mod:`wpn_jax.data`), read shard by shard with their cells and goals.
+
+The loop follows :mod:`wpn_jax.training`: a plain pytree state (``params``, ``opt``,
+``sums``) under jitted steps, epoch e shuffled by ``fold_in(fold_in(key(seed), 3), e)``,
+orbax checkpoints every ``checkpoint_every_steps`` steps and at each epoch end
+(``ModelCheckpoints``, model name ``vin``), ``metrics.jsonl`` / TensorBoard / curve
+through ``training.Logger``; a rerun resumes bit for bit, Ctrl-C saves first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Iterable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+from flax import nnx
+from tqdm import tqdm
+
+from wpn_jax.checkpoint import (
+    CONFIG_FILE,
+    WEIGHTS_DIR,
+    CheckpointError,
+    ModelCheckpoints,
+    is_run_dir,
+    load_config,
+    save_or_check_config,
+    write_export,
+)
+from wpn_jax.models import create
+from wpn_jax.models.vin import VIN
+from wpn_jax.training import Interrupted, Logger
+
+NAME = "vin"
+MODEL_ID = 3  # after training.MODEL_IDS' cae 0, view 1, map 2: its own key stream
+RUN_RECORDS = ("metrics.jsonl", "curves_vin.png")
+
+
+def is_vin_config(config) -> bool:
+    """Whether an experiment config trains a VIN (it has a ``vin`` section)."""
+    return "vin" in config
+
+
+def create_vin(config) -> VIN:
+    """A freshly initialised VIN of ``config.vin``."""
+    v = config.vin
+    key = jax.random.fold_in(jax.random.key(config.seed), MODEL_ID)
+    return create(VIN, int(v.hidden), int(v.q_channels), int(v.iterations),
+                  float(v.get("init_scale", 0.01)), key=key)
+
+
+# ----------------------------------------------------------------------------- data
+
+
+@dataclasses.dataclass(frozen=True)
+class Demos:
+    """Demonstrations of one split, padded to T = the dataset's ``max_steps``."""
+
+    grids: np.ndarray  # (M, H, W) bool: every map of the dataset, by global index
+    map_index: np.ndarray  # (D,) int32
+    goals: np.ndarray  # (D, 2) int32
+    cells: np.ndarray  # (D, T, 2) int16: agent cell per step (zeros on padding)
+    actions: np.ndarray  # (D, T) int32: the A* action there
+    mask: np.ndarray  # (D, T) bool
+
+    def __len__(self) -> int:
+        return len(self.map_index)
+
+
+def load_demos(dataset, split: str = "train") -> Demos:
+    """The demonstrations of ``split`` (``train``, ``val``, ``all``) of a
+    :class:`wpn_jax.dataset.Dataset`, its split by whole maps."""
+    if split not in ("train", "val", "all"):
+        raise ValueError(f"split must be 'train', 'val' or 'all', got {split!r}")
+    grids = dataset.maps("all")
+    in_val = dataset.is_validation()
+    steps = dataset.max_steps
+    parts = []
+    for i in range(len(dataset.entries)):
+        shard = dataset.shard(i)
+        val = in_val[shard.demo_map]
+        rows = np.flatnonzero(val if split == "val" else ~val if split == "train"
+                              else np.ones_like(val))
+        begin, end = shard.offsets[rows], shard.offsets[rows + 1]
+        t = np.arange(steps)
+        mask = t[None] < (end - begin)[:, None]
+        index = np.where(mask, begin[:, None] + t[None], 0)
+        parts.append((shard.demo_map[rows], shard.goal[rows],
+                      np.where(mask[..., None], shard.cells[index], 0),
+                      np.where(mask, shard.actions[index], 0), mask))
+    cat = [np.concatenate(p) for p in zip(*parts, strict=True)] if parts else [
+        np.zeros((0,) + s, d) for s, d in (((), np.int32), ((2,), np.int16),
+                                           ((steps, 2), np.int16), ((steps,), np.int8),
+                                           ((steps,), bool))]
+    return Demos(grids, cat[0].astype(np.int32), cat[1].astype(np.int32),
+                 cat[2].astype(np.int16), cat[3].astype(np.int32), cat[4])
+
+
+def demo_batches(demos: Demos, batch_size: int, key=None) -> Iterable[tuple]:
+    """(grids, goals, cells, actions, mask) batches: shuffled full ones (``key``) or all
+    demonstrations in order, the last batch padded with empty rows (mask False)."""
+    if key is not None:
+        order = np.random.default_rng(jax.random.key_data(key).tolist()).permutation(
+            len(demos))
+        order = order[:len(order) // batch_size * batch_size]
+    else:
+        order = np.arange(len(demos))
+    for i in range(0, len(order), batch_size):
+        rows = order[i:i + batch_size]
+        batch = [demos.grids[demos.map_index[rows]], demos.goals[rows], demos.cells[rows],
+                 demos.actions[rows], demos.mask[rows]]
+        missing = batch_size - len(rows)
+        if missing:
+            batch = [np.concatenate([a, np.zeros((missing, *a.shape[1:]), a.dtype)])
+                     for a in batch]
+        yield tuple(batch)
+
+
+# ----------------------------------------------------------------------------- steps
+
+
+def optimizer(config, steps_per_epoch: int) -> optax.GradientTransformation:
+    """RMSprop (``train.optimizer``: ``rmsprop``, the paper's, or ``adam``) with the rate
+    constant or cosine-decayed to 0 over all the epochs' steps, gradients clipped to
+    ``train.grad_clip_norm`` (0: no clipping)."""
+    t = config.train
+    total = max(1, int(t.vin_epochs) * steps_per_epoch)
+    if t.lr_schedule == "cosine":
+        rate = optax.cosine_decay_schedule(t.learning_rate, total)
+    elif t.lr_schedule == "constant":
+        rate = t.learning_rate
+    else:
+        raise ValueError(f"train.lr_schedule: {t.lr_schedule!r} is not 'constant' or "
+                         "'cosine'")
+    if t.optimizer == "rmsprop":
+        tx = optax.rmsprop(rate, decay=0.9, eps=1e-6)
+    elif t.optimizer == "adam":
+        tx = optax.adam(rate)
+    else:
+        raise ValueError(f"train.optimizer: {t.optimizer!r} is not 'rmsprop' or 'adam'")
+    return optax.chain(optax.clip_by_global_norm(t.grad_clip_norm), tx) if (
+        t.grad_clip_norm > 0) else tx
+
+
+@dataclasses.dataclass(frozen=True)
+class VINTrainFns:
+    """``init() -> state``, ``train_step(state, *batch) -> state`` (adds to ``sums``),
+    ``eval_sums(state, *batch) -> (3,)``: loss sum, correct, labelled states."""
+
+    graphdef: nnx.GraphDef
+    init: object
+    train_step: object
+    eval_sums: object
+
+
+# Fields that change no compiled step (stopping, saving, logging).
+NOT_IN_STEPS = ("progress", "checkpoint_every_steps", "stop_after_steps")
+_compiled: dict[str, VINTrainFns] = {}
+
+
+def make_train(config, steps_per_epoch: int) -> VINTrainFns:
+    """Jitted training functions of ``config``'s VIN (batches of :func:`demo_batches`);
+    the same config in one process gets the same functions (no second compile when a
+    run resumes in-process)."""
+    train = {k: v for k, v in config.train.to_dict().items() if k not in NOT_IN_STEPS}
+    key = json.dumps([config.seed, config.vin.to_dict(), train, steps_per_epoch],
+                     sort_keys=True)
+    if key not in _compiled:
+        _compiled[key] = _make_train(config, steps_per_epoch)
+    return _compiled[key]
+
+
+def _make_train(config, steps_per_epoch: int) -> VINTrainFns:
+    graphdef, params = nnx.split(create_vin(config), nnx.Param)
+    tx = optimizer(config, steps_per_epoch)
+
+    def sums_of(params, grids, goals, cells, actions, mask):
+        logits = nnx.merge(graphdef, params)(grids, goals, cells,
+                                               fused=bool(config.train.fused_loop))
+        m = mask.astype(jnp.float32)
+        ce = optax.softmax_cross_entropy_with_integer_labels(logits, actions)
+        correct = (jnp.argmax(logits, -1) == actions).astype(jnp.float32)
+        return jnp.stack([(ce * m).sum(), (correct * m).sum(), m.sum()])
+
+    def loss_fn(params, *batch):
+        sums = sums_of(params, *batch)
+        return sums[0] / jnp.maximum(sums[2], 1.0), sums
+
+    @jax.jit
+    def train_step(state, *batch):
+        grads, sums = jax.grad(loss_fn, has_aux=True)(state["params"], *batch)
+        updates, opt = tx.update(grads, state["opt"], state["params"])
+        return {"params": optax.apply_updates(state["params"], updates), "opt": opt,
+                "sums": state["sums"] + sums}
+
+    @jax.jit
+    def eval_sums(state, *batch):
+        return sums_of(state["params"], *batch)
+
+    def init():
+        return {"params": params, "opt": tx.init(params), "sums": jnp.zeros(3, jnp.float32)}
+
+    return VINTrainFns(graphdef, init, train_step, eval_sums)
+
+
+# ----------------------------------------------------------------------------- loop
+
+
+def _ratio(sums) -> tuple[float, float]:
+    sums = np.asarray(sums, np.float64)
+    return float(sums[0] / max(sums[2], 1.0)), float(sums[1] / max(sums[2], 1.0))
+
+
+def run(config, workdir, dataset) -> dict:
+    """Train the VIN of ``config`` on ``dataset`` for ``train.vin_epochs`` epochs in
+    ``workdir``, resuming from its last checkpoint. Returns the final training state;
+    raises :class:`~wpn_jax.training.Interrupted` after saving on Ctrl-C or at
+    ``train.stop_after_steps``."""
+    workdir = Path(workdir)
+    save_or_check_config(workdir, config)
+    t = config.train
+    train, val = load_demos(dataset, "train"), load_demos(dataset, "val")
+    if len(train) < t.batch_size:
+        raise ValueError(f"the dataset has {len(train)} training demonstrations, fewer "
+                         f"than one batch (train.batch_size = {t.batch_size})")
+    steps_per_epoch = len(train) // t.batch_size
+    fns = make_train(config, steps_per_epoch)
+    logger, ckpt = Logger(workdir), ModelCheckpoints(workdir, NAME)
+    state = fns.init()
+    epoch, batch_done, step = 0, 0, 0
+    try:
+        if ckpt.latest_step() is not None:
+            state, meta = ckpt.restore(state)
+            epoch, batch_done, step = meta["epoch"], meta["batch"], meta["step"]
+        if epoch >= t.vin_epochs:
+            return state
+        logger.forget(NAME, after_epoch=epoch)
+        started = step
+
+        def save(finished=False):
+            ckpt.save(step, state, {"epoch": epoch, "batch": batch_done, "step": step,
+                                    "done": finished})
+
+        try:
+            while epoch < t.vin_epochs:
+                began = time.perf_counter()
+                key = jax.random.fold_in(jax.random.fold_in(jax.random.key(config.seed),
+                                                            MODEL_ID), epoch)
+                bar = tqdm(total=steps_per_epoch, initial=batch_done, unit="batch",
+                           desc=f"vin epoch {epoch + 1}/{t.vin_epochs}",
+                           disable=not t.progress, leave=False)
+                for i, batch in enumerate(demo_batches(train, t.batch_size, key)):
+                    if i < batch_done:
+                        continue  # resumed mid-epoch: trained before the checkpoint
+                    in_flight = state["sums"]
+                    state = fns.train_step(state, *batch)
+                    in_flight.block_until_ready()  # one step in flight (as training.py)
+                    step, batch_done = step + 1, i + 1
+                    bar.update()
+                    if t.checkpoint_every_steps and step % t.checkpoint_every_steps == 0:
+                        save()
+                    if t.stop_after_steps and step - started >= t.stop_after_steps:
+                        raise KeyboardInterrupt
+                bar.close()
+                train_loss, train_acc = _ratio(state["sums"])
+                val_sums = sum((fns.eval_sums(state, *b)
+                                for b in demo_batches(val, t.batch_size)),
+                               jnp.zeros(3, jnp.float32))
+                val_loss, val_acc = _ratio(val_sums)
+                epoch, batch_done = epoch + 1, 0
+                state = {**state, "sums": jnp.zeros(3, jnp.float32)}
+                logger.log({"model": NAME, "epoch": epoch, "step": step,
+                            "train_loss": train_loss, "train_accuracy": train_acc,
+                            "val_loss": val_loss, "val_accuracy": val_acc,
+                            "time_s": round(time.perf_counter() - began, 3)})
+                save(finished=epoch >= t.vin_epochs)
+        except KeyboardInterrupt:
+            save()
+            raise Interrupted(f"{NAME}: stopped at epoch {epoch + 1}, batch {batch_done} "
+                              f"(step {step}); checkpoint saved in {ckpt.directory}") from None
+        return state
+    finally:
+        ckpt.close()
+        logger.close()
+
+
+# ----------------------------------------------------------------------------- weights
+
+
+def _abstract_params(config):
+    graphdef, params = nnx.split(nnx.eval_shape(lambda: create_vin(config)), nnx.Param)
+    return graphdef, params
+
+
+def _restore_run(workdir: Path, config):
+    """(VIN, meta) from a training workdir's last checkpoint; None if it has none."""
+    ckpt = ModelCheckpoints(workdir, NAME)
+    try:
+        if ckpt.latest_step() is None:
+            return None
+        graphdef, params = _abstract_params(config)
+        # The optimizer state's shape does not depend on the steps per epoch.
+        like = jax.eval_shape(lambda p: {"params": p, "opt": optimizer(config, 1).init(p),
+                                         "sums": jnp.zeros(3, jnp.float32)}, params)
+        state, meta = ckpt.restore(like)
+        return nnx.merge(graphdef, state["params"]), meta
+    finally:
+        ckpt.close()
+
+
+def load_vin(path) -> tuple[VIN, object]:
+    """(trained VIN, its config) from a training workdir or exported weights
+    (``weights/vin8`` ...; a bare name is looked up in ``weights/``)."""
+    path = Path(path)
+    if not path.exists() and len(path.parts) == 1:
+        path = WEIGHTS_DIR / path
+    if not (path / CONFIG_FILE).exists():
+        raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a VIN training run or "
+                              "exported VIN weights (python train.py --config vin8 "
+                              "--export weights/vin8 makes them)")
+    config = load_config(path)
+    if not is_vin_config(config):
+        raise CheckpointError(f"{path}: config {config.get('name')!r} is not a VIN config")
+    if is_run_dir(path):
+        restored = _restore_run(path, config)
+        if restored is None:
+            raise CheckpointError(f"{path}: no VIN checkpoint yet")
+        return restored[0], config
+    graphdef, params = _abstract_params(config)
+    like = jax.tree.map(ocp.utils.to_shape_dtype_struct, {"params": params})
+    try:
+        state = ocp.StandardCheckpointer().restore((path / NAME).resolve(), like)
+    except Exception as err:  # orbax raises many types for a damaged directory
+        raise CheckpointError(f"{path / NAME}: corrupt or incompatible VIN weights "
+                              f"({type(err).__name__}: {str(err)[:300]})") from None
+    return nnx.merge(graphdef, state["params"]), config
+
+
+def export_weights(workdir, dest) -> Path:
+    """Write the finished VIN of run ``workdir`` (parameters only, the config, the run's
+    log and curve) to ``dest``, which appears whole or not at all."""
+    workdir, dest = Path(workdir), Path(dest)
+    config = load_config(workdir)
+    restored = _restore_run(workdir, config)
+    if restored is None or not restored[1]["done"]:
+        where = ("no checkpoint" if restored is None else
+                 f"stopped in epoch {restored[1]['epoch'] + 1}, step {restored[1]['step']}")
+        raise CheckpointError(f"{workdir}: the VIN has not finished training ({where}); "
+                              "rerun python train.py to finish it")
+    _, params = nnx.split(restored[0], nnx.Param)
+    return write_export(workdir, dest, {NAME: {"params": params}}, RUN_RECORDS)
