@@ -6,12 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
-from wpn_jax import astar, benchmark, planners
+from wpn_jax import astar, benchmark, maps, planners
 from wpn_jax.checkpoint import load_kernels
 from wpn_jax.config import load_config
+from wpn_jax.errors import PlanningInputError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,3 +90,30 @@ def test_eval_without_weights_is_a_clear_error(tmp_path):
         cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert f"no trained weights in {tmp_path / 'none'}" in done.stderr
+
+
+@pytest.mark.parametrize("name", ["view", "map", "WPN-view", "bagging"])
+def test_float_grids_other_than_0_or_1_are_refused(kernels, name):
+    """NaN or 0.5 in a float map must not turn into obstacles silently."""
+    planner = planners.get_planner(name, kernels)
+    grids = np.zeros((2, 8, 8))
+    starts, goals = np.array([[0, 0], [1, 1]]), np.array([[7, 7], [6, 6]])
+    for bad in (np.nan, 0.5):
+        grids[1, 3, 4] = bad
+        with pytest.raises(PlanningInputError, match=r"\(1, 3, 4\)|bool"):
+            planner(grids, starts, goals)
+
+
+@pytest.mark.parametrize("name", ["view", "WPN-view"])
+def test_maps_larger_and_longer_than_the_training_maps(kernels, name):
+    """The smoke kernels saw 16x16 maps only: on 40x30 maps they still move legally, reach
+    only reachable goals and never beat the optimum (WPN: whenever A* does)."""
+    batch = maps.generate(jax.random.key(5), "house", 40, 30, num_maps=12)
+    out = planners.get_planner(name, kernels)(batch.grid, batch.start, batch.goal)
+    optimal = astar.plan_batch(batch.grid, batch.start, batch.goal).length
+    assert not np.any(out.success & ~np.isfinite(optimal))
+    assert np.all(out.length[out.success] >= optimal[out.success] - 1e-9)
+    assert not np.any(np.asarray(batch.grid)[np.arange(12), out.final_cell[:, 0],
+                                             out.final_cell[:, 1]])
+    if name == "WPN-view":
+        np.testing.assert_array_equal(out.success, np.isfinite(optimal))

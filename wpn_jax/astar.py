@@ -333,7 +333,9 @@ def _workspace(h: int, w: int) -> tuple:
     return ws
 
 
-def _check_grid(grid, ndim: int) -> np.ndarray:
+def check_grid(grid, ndim: int) -> np.ndarray:
+    """``grid`` as a contiguous bool array of ``ndim`` dimensions, or PlanningInputError
+    (wrong shape, an empty side, a value other than 0 / 1 such as NaN)."""
     arr = np.asarray(grid)
     if arr.ndim != ndim or 0 in arr.shape[-2:]:
         want = "(H, W)" if ndim == 2 else "(N, H, W) or (H, W)"
@@ -419,7 +421,7 @@ def plan(grid, start, goal, *, diagonal_cost: float = math.sqrt(2), corner_cutti
     the cells searched, not the length found by exact A*. Raises PlanningInputError for
     bad input.
     """
-    grid = _check_grid(grid, 2)
+    grid = check_grid(grid, 2)
     options = _options(grid.shape, diagonal_cost, corner_cutting, weight, greedy, tie_break)
     start, goal = _as_cells("start", start), _as_cells("goal", goal)
     _check_cell("start", start, grid)
@@ -442,7 +444,7 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
     Inactive rows are skipped (not validated). Paths longer than ``max_path_len``
     (default H*W) keep their first cells; ``path_len`` still gives the full count.
     """
-    grids = _check_grid(grids, 2 if np.ndim(grids) == 2 else 3)
+    grids = check_grid(grids, 2 if np.ndim(grids) == 2 else 3)
     grids3 = grids[None] if grids.ndim == 2 else grids
     h, w = grids3.shape[1:]
     n = len(starts) if np.ndim(starts) == 2 else -1

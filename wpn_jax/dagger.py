@@ -2,14 +2,15 @@
 
 A kernel trained only on A*'s demonstrations never sees a state off the optimal path,
 so one wrong step leaves it where nothing taught it what to do: on the benchmark's
-64x64 maps 69% of its single-shot rollouts ended pushing into a refused move until the
-stuck rule stopped them (benchmarks/README.md). Here the kernel is rolled out on the
-training queries exactly as it is evaluated, and every step it took is labelled with the
-expert's move from the cell it was in: the first step of an optimal path from there to
-the goal, read off the exact cost-to-go (Dijkstra from the goal; the octile graph
-without corner cutting is symmetric, so the cost from the goal is the cost to it). The
-sequences (the kernel's own features, the expert's actions) are added to the training
-set and the kernel is trained on the union; ``train.dagger_rounds`` repeats it.
+64x64 maps 69% of the single-shot rollouts of the hidden-size-8 kernels ended pushing
+into a refused move until the stuck rule stopped them (benchmarks/README.md). Here the
+kernel is rolled out on the training queries exactly as it is evaluated, and every step
+it took is labelled with the expert's move from the cell it was in: the first step of an
+optimal path from there to the goal, read off the exact cost-to-go (Dijkstra from the
+goal; the octile graph without corner cutting is symmetric, so the cost from the goal is
+the cost to it). The sequences (the kernel's own features, the expert's actions) are
+added to the training set and the kernel is trained on the union;
+``train.dagger_rounds`` repeats it.
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ PLANNERS: dict[str, Planner] = {
 def as_query_batch(grids, starts, goals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(N, H, W) bool grids (a shared (H, W) map repeated), (N, 2) starts and goals."""
     starts, goals = np.asarray(starts), np.asarray(goals)
-    grids = np.asarray(grids, bool)
+    grids = astar.check_grid(grids, 2 if np.ndim(grids) == 2 else 3)  # no NaN -> True
     if grids.ndim == 2:
         grids = np.broadcast_to(grids, (len(starts), *grids.shape))
     return grids, starts, goals
