@@ -1,11 +1,16 @@
 """Shared fixtures: one smoke training run for every test that needs trained models."""
 
 import importlib.util
+import json
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
+from flax import nnx
 
-from wpn_jax import data
+from wpn_jax import data, training
+from wpn_jax.checkpoint import load_kernels
 from wpn_jax.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,3 +30,19 @@ def smoke_run(tmp_path_factory):
                               "--data", str(dataset_dir), "--export",
                               str(root / "weights")]) == 0
     return root, dataset_dir, workdir
+
+
+def assert_same_view_kernel(workdir, reference):
+    """The view kernels the two runs selected are bit for bit the same."""
+    def params(d):
+        return jax.tree.leaves(nnx.state(load_kernels(d, ["view"])[0]["view"]))
+
+    for a, b in zip(params(reference), params(workdir), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def view_rows(workdir):
+    """The view kernel's metrics.jsonl lines (every phase), timings left out."""
+    rows = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in r.items() if k != "time_s"} for r in rows
+            if training.model_of_phase(r["model"]) == "view"]

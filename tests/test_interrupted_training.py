@@ -11,13 +11,10 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
-from conftest import ROOT, train_script
-from flax import nnx
+from conftest import ROOT, assert_same_view_kernel, train_script, view_rows
 
 from wpn_jax import training
-from wpn_jax.checkpoint import ModelCheckpoints, load_kernels
+from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.config import load_config
 
 # orbax 0.12 writes step N to ``N.orbax-checkpoint-tmp`` (inside it ``meta`` and ``state``
@@ -62,21 +59,6 @@ def _phases(workdir: Path) -> list[str]:
     return [json.loads(line)["model"] for line in lines if line]
 
 
-def _view_params(workdir):
-    return jax.tree.leaves(nnx.state(load_kernels(workdir, ["view"])[0]["view"]))
-
-
-def _assert_same_view_kernel(workdir, reference):
-    for a, b in zip(_view_params(reference), _view_params(workdir), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-
-
-def _view_rows(workdir):
-    rows = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in r.items() if k != "time_s"} for r in rows
-            if training.model_of_phase(r["model"]) == "view"]
-
-
 def test_sigkill_mid_run_resumes_to_the_uninterrupted_parameters(smoke_run):
     root, dataset_dir, full = smoke_run
     workdir = root / "sigkilled"
@@ -100,8 +82,8 @@ def test_sigkill_mid_run_resumes_to_the_uninterrupted_parameters(smoke_run):
     assert final not in _phases(workdir)
     assert not _steps(workdir / "checkpoints" / final)
     assert train_script.main(_args(workdir, dataset_dir)) == 0
-    _assert_same_view_kernel(workdir, full)
-    assert _view_rows(workdir) == _view_rows(full)
+    assert_same_view_kernel(workdir, full)
+    assert view_rows(workdir) == view_rows(full)
 
 
 def test_sigkill_during_a_save_leaves_a_step_that_is_never_loaded(smoke_run, tmp_path):
@@ -130,8 +112,8 @@ def test_sigkill_during_a_save_leaves_a_step_that_is_never_loaded(smoke_run, tmp
     assert "view" not in _phases(workdir)
     # The rerun starts from step 2 and saves step 4 again over the leftover.
     assert train_script.main(_args(workdir, dataset_dir)) == 0
-    _assert_same_view_kernel(workdir, full)
-    assert _view_rows(workdir) == _view_rows(full)
+    assert_same_view_kernel(workdir, full)
+    assert view_rows(workdir) == view_rows(full)
 
     # A finished run with a half-written later step in every directory load_kernels
     # reads (the last phase and the best-epoch copies) loads its complete checkpoints.
@@ -148,4 +130,4 @@ def test_sigkill_during_a_save_leaves_a_step_that_is_never_loaded(smoke_run, tmp
             assert ckpt.latest_step() == latest, directory.name
         finally:
             ckpt.close()
-    _assert_same_view_kernel(copy, full)
+    assert_same_view_kernel(copy, full)

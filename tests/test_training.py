@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import train_script
+from conftest import assert_same_view_kernel, train_script, view_rows
 from flax import nnx
 
 from wpn_jax import data, maps, training
@@ -84,15 +84,7 @@ def test_resume_after_interruption_gives_the_same_parameters(smoke_run, capsys):
         assert train_script.main(args + ["--config.train.stop_after_steps=5"]) == 130
         assert "rerun the same command to resume" in capsys.readouterr().err
     assert train_script.main(args) == 0
-    ref, got = load_kernels(full, ["view"])[0]["view"], load_kernels(workdir, ["view"])[0]["view"]
-    for a, b in zip(_params(ref), _params(got), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-
-    def view_rows(d):
-        rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
-        return [{k: v for k, v in r.items() if k != "time_s"} for r in rows
-                if training.model_of_phase(r["model"]) == "view"]
-
+    assert_same_view_kernel(workdir, full)
     assert view_rows(workdir) == view_rows(full)
 
 

@@ -192,15 +192,3 @@ def recovery_sequences(model, grids, starts, goals, map_index, *, steps: int, ca
             progress.update(len(s))
     return Sequences.concat(parts)
 
-
-def rollout_success(model, grids, starts, goals, *, max_steps: int, cae=None) -> float:
-    """The share of queries a single-shot greedy rollout of ``model`` solves (the planners'
-    rule); for validation during training."""
-    solved = 0
-    for begin in range(0, len(starts), ROLLOUT_BATCH):
-        chunk = slice(begin, begin + ROLLOUT_BATCH)
-        step_fn, params, carry = kernel_policy(model, grids[chunk], cae=cae)
-        result = rollout.rollout(step_fn, params, carry, grids[chunk], starts[chunk],
-                                 goals[chunk], max_steps=max_steps)
-        solved += int(np.asarray(result.reached).sum())
-    return solved / max(len(starts), 1)

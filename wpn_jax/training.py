@@ -26,7 +26,7 @@ import optax
 from flax import nnx
 from tqdm import tqdm
 
-from wpn_jax import dagger
+from wpn_jax import dagger, planners
 from wpn_jax.atomic import write_text_atomic
 from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.features import NUM_FEATURES
@@ -481,16 +481,17 @@ def train_kernel(config, name: str, workdir: Path, dataset, logger, cae=None,
     t = config.train
     grids = dataset.maps("all")
     val_index, val_starts, val_goals = (q[:t.val_rollout_queries] for q in dataset.queries("val"))
-    rollout_steps = max(1, int(config.eval.steps_per_side * (dataset.height + dataset.width)))
     fns = make_train(config, name)
     select = len(val_index) > 0
 
     def val_metrics(state) -> dict:
         if not select:
             return {}
-        solved = dagger.rollout_success(to_model(fns, state), grids[val_index], val_starts,
-                                        val_goals, max_steps=rollout_steps, cae=cae)
-        return {SELECT_BY: round(solved, 4)}
+        # The evaluation's own planner, so the figure is what eval.py would measure.
+        plan = planners.kernel_planner(to_model(fns, state), cae,
+                                       steps_per_side=config.eval.steps_per_side)
+        solved = plan(grids[val_index], val_starts, val_goals).success.mean()
+        return {SELECT_BY: round(float(solved), 4)}
 
     def val_batches():
         return sequence_batches(dataset, t.batch_size, "val", latents=latents)
