@@ -4,11 +4,15 @@
     python eval.py --config house64 --suite generalized --out results/house64
     python eval.py --config house64 --workers 2          # on a 2-process Dask LocalCluster
     python eval.py --config house64 --scheduler tcp://HOST:8786 --resume
+    python eval.py --config mixed64 --suite generalized --report RESULTS.md
 
-Writes results.json (a list of rows, DESIGN.md), results.csv, results.md and figures/
-(one query per set, every planner's path and searched cells) to --out. Learned planners
-(view, map) use the config's shipped weights, weights/<config>, or --weights DIR (a
-training workdir or exported weights).
+Writes results.json (a list of rows, DESIGN.md), results.csv, results.md (the paper's
+tables, then every row) and figures/ (per set: its longest query, WPN's waypoints and
+searched cells beside the searches'; the search % against path excess % scatter) to
+--out; --report FILE also writes a report (RESULTS.md: command, machine, wall time, ours
+beside the paper's numbers). Learned planners use the config's shipped weights,
+weights/<config>, or --weights DIR (a training workdir or exported weights); one whose
+weights are missing is left out and shown "not trained".
 
 Every query set is cut into shards (wpn_jax.distributed), computed in this process, on a
 LocalCluster (--workers N) or on a running Dask scheduler (--scheduler ADDR); the rows
@@ -23,11 +27,13 @@ import csv
 import io
 import json
 import math
+import os
+import platform
 import sys
 import time
 from pathlib import Path
 
-from wpn_jax import benchmark, checkpoint, distributed, planners
+from wpn_jax import benchmark, checkpoint, distributed, partial, planners
 from wpn_jax.atomic import write_text_atomic
 from wpn_jax.config import load_config, split_config_overrides
 from wpn_jax.errors import WpnError
@@ -56,6 +62,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                             "(tcp://HOST:PORT)")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the finished shards in OUT/shards (of the same run)")
+    parser.add_argument("--report", type=Path, default=None,
+                        help="also write this markdown report (RESULTS.md): the command, "
+                             "machine and wall time, ours beside the paper's numbers, "
+                             "the tables")
     parser.add_argument("--shard-size", type=int, default=None,
                         help="queries per shard (default: config.eval.shard_size, else "
                              f"{distributed.DEFAULT_SHARD_SIZE})")
@@ -68,7 +78,13 @@ def _json_safe(row: dict) -> dict:
             for k, v in row.items()}
 
 
-def write_results(rows: list[dict], out: Path, header: str) -> None:
+def results_markdown(rows: list[dict], missing: list[dict], header: str) -> str:
+    """results.md: the header, the paper's tables, then every row, suite by suite."""
+    return (f"{header}\n\n{benchmark.paper_tables(rows, missing)}\n# All rows\n\n"
+            f"{benchmark.markdown_tables(rows)}")
+
+
+def write_results(rows: list[dict], out: Path, header: str, missing: list[dict] = ()) -> None:
     """results.json, results.csv and results.md in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     safe = [_json_safe(r) for r in rows]
@@ -78,7 +94,41 @@ def write_results(rows: list[dict], out: Path, header: str) -> None:
     writer.writeheader()
     writer.writerows(safe)
     write_text_atomic(out / "results.csv", table.getvalue())
-    write_text_atomic(out / "results.md", header + "\n\n" + benchmark.markdown_tables(rows))
+    write_text_atomic(out / "results.md", results_markdown(rows, list(missing), header))
+
+
+def machine() -> str:
+    """The machine in words: CPU cores, platform, JAX and the load average now."""
+    import jax
+
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return (f"{os.cpu_count()} CPU cores ({platform.machine()}, {platform.system()}), "
+            f"Python {platform.python_version()}, jax {jax.__version__} on "
+            f"{jax.default_backend()}; load average {load} (1, 5, 15 min)")
+
+
+def write_report(path: Path, result, header: str, began_on: str) -> None:
+    """The report (RESULTS.md): header, when and where, the generalized 64x64 rows beside
+    the paper's numbers, then results.md's tables."""
+    paper = ("## Ours beside the paper (generalized, 64x64)\n\n"
+             "Cells: ours (the paper's, where DESIGN.md quotes them from the paper's main "
+             "table); success %, path excess %, search %, s per query. The paper's times are "
+             "Python, one map at a time, with the models reloaded per query; ours are batched "
+             "on CPU, compilation excluded.\n\n"
+             + benchmark.paper_comparison(result.rows, result.missing))
+    text = (f"{header}\n\nStarted {began_on}; machine at the end: {machine()}. The machine "
+            "may be shared with other jobs (the load averages say how much): times are upper "
+            f"bounds.\n\n{paper}\n"
+            + results_markdown(result.rows, result.missing, "").lstrip())
+    write_text_atomic(path, text)
+
+
+def check_planner_names(names) -> None:
+    """Every name is a registered planner (or a partial-map one); else get_planner's error,
+    which lists the known names."""
+    for name in names:
+        if name not in partial.PLANNERS and name not in planners.LEARNED:
+            planners.get_planner(name)
 
 
 def main(argv: list[str]) -> int:
@@ -86,20 +136,29 @@ def main(argv: list[str]) -> int:
     try:
         config = load_config(args.config, overrides)
         names = args.planner or list(config.eval.planners)
+        check_planner_names(names)
         weights = args.weights or checkpoint.WEIGHTS_DIR / config.name
-        # Check every planner here, before any shard is sent off.
-        kernels = benchmark.load_weights(names, weights, tuple(config.eval.bag))
-        for name in names:
-            planners.get_planner(name, kernels, config.eval)
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
         suites = args.suite or list(benchmark.SUITES)
         run = distributed.RunSpec.make(config, names, suites, quick=args.quick,
                                        weights=weights, shard_size=args.shard_size)
+        # Weights named with --weights must exist; the config's own may be missing (their
+        # planners are "not trained" in the tables). Checked before any shard is sent off;
+        # loaded once in this process (distributed.kernels), the shards use them too.
+        if args.weights is not None:
+            benchmark.load_weights(run.every_planner(), weights, (), required=True,
+                                   load=False)
+        kernels = distributed.kernels(run)
+        missing = distributed.missing(run)
     except (WpnError, ValueError) as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
+    for gap in missing:
+        print(f"eval.py: {gap['planner']} not trained, left out of {gap['suite']} "
+              f"{gap['maps']}: {gap['reason']}", file=sys.stderr)
     out = args.out or Path("results") / (config.name + ("-quick" if args.quick else ""))
+    began_on = f"{time.strftime('%Y-%m-%d %H:%M %Z')} on {machine()}"
     began = time.perf_counter()
     try:
         store = distributed.ShardStore(out / "shards", run, resume=args.resume)
@@ -123,8 +182,10 @@ def main(argv: list[str]) -> int:
               f"{len(result.computed)} shards computed, {len(result.loaded)} reused.")
     if kernels is not None:
         header += f" Weights: `{weights}`."
-    write_results(result.rows, out, header)
-    print(benchmark.markdown_tables(result.rows))
+    write_results(result.rows, out, header, result.missing)
+    if args.report is not None:
+        write_report(args.report, result, header, began_on)
+    print(benchmark.paper_tables(result.rows, result.missing))
     print(f"wrote {out}/results.json, results.csv, results.md ({seconds:.1f} s; "
           f"{len(result.computed)} shards computed, {len(result.loaded)} reused)")
     return 0

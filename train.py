@@ -2,12 +2,15 @@
 
     python train.py --config house64 [--workdir DIR] [--models cae,view,map] [--config.x=y]
                     [--export weights/house64] [--start-from weights/house64]
+    python train.py --config mixed64 --recompute-batch-stats weights/mixed64 [--models view]
 
 The dataset is made when absent (``datasets/<config>`` or ``--data DIR``). The default
 workdir is ``runs/<config>``; rerunning the same command resumes from the last checkpoint
 (Ctrl-C saves one first). Logs: ``DIR/metrics.jsonl``, ``DIR/tb/``, ``DIR/curves_*.png``.
 ``--export DEST`` writes the finished models' weights (no optimizer state) to DEST, as
-shipped in ``weights/`` for eval.py.
+shipped in ``weights/`` for eval.py. ``--recompute-batch-stats`` trains nothing: it
+measures the kernels' BatchNorm statistics over training batches instead of the running
+averages of the last ~10 (training.recompute_batch_stats).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ MODELS = ("cae", "view", "map")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wpn_jax import checkpoint, data, training, vin_training
+    from wpn_jax import checkpoint, data, mpnet_training, training, vin_training
     from wpn_jax.checkpoint import CheckpointError
     from wpn_jax.config import ConfigError, load_config, split_config_overrides
 
@@ -41,6 +44,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="exported weights (e.g. weights/<config>) to go on from: their "
                              "models count as trained, and training continues with what "
                              "follows them (DAgger rounds, models they lack)")
+    parser.add_argument("--recompute-batch-stats", type=Path, default=None, metavar="WEIGHTS",
+                        help="instead of training: measure the BatchNorm statistics of the "
+                             "view and map kernels (--models) of exported WEIGHTS over "
+                             "--stats-batches training batches, kept where they raise the "
+                             "validation rollout success; WEIGHTS is rewritten")
+    parser.add_argument("--stats-batches", type=int, default=300,
+                        help="training batches for --recompute-batch-stats (default 300)")
     args = parser.parse_args(rest)
     prog = "python train.py: error:"
     models = tuple(m for m in args.models.split(",") if m)
@@ -51,14 +61,29 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_config(args.config, overrides)
         workdir = args.workdir or Path("runs") / config.name
-        dataset = data.prepare(config, args.data, progress=config.train.progress)
-        if vin_training.is_vin_config(config):  # configs/vin*.py: one model, its own loop
-            vin_training.run(config, workdir, dataset)
+        # configs/vin*.py and mpnet*.py: one model, its own loop (MPNet reads another
+        # config's dataset, mpnet.dataset).
+        single = (vin_training if vin_training.is_vin_config(config) else mpnet_training
+                  if mpnet_training.is_mpnet_config(config) else None)
+        data_dir = args.data or (mpnet_training.dataset_directory(config)
+                                 if single is mpnet_training else None)
+        dataset = data.prepare(config, data_dir, progress=config.train.progress)
+        if single is not None:
+            single.run(config, workdir, dataset)
             if args.export:
-                vin_training.export_weights(workdir, args.export)
+                single.export_weights(workdir, args.export)
                 print(f"python train.py: weights exported to {args.export}")
             print(f"python train.py: done; {workdir}/metrics.jsonl, checkpoints in "
                   f"{workdir}/checkpoints")
+            return 0
+        if args.recompute_batch_stats:
+            kernels = [m for m in models if m != "cae"]
+            report = training.recompute_batch_stats(config, args.recompute_batch_stats, dataset,
+                                                    kernels, args.stats_batches)
+            for name, r in report.items():
+                print(f"python train.py: {name}: validation rollout success {r['before']} "
+                      f"with the training statistics, {r['after']} with the measured ones; "
+                      f"{'kept' if r['kept'] else 'not kept'}")
             return 0
         if args.start_from:
             imported = checkpoint.import_weights(args.start_from, workdir, config, models)

@@ -32,6 +32,25 @@ def eval_config() -> ml_collections.ConfigDict:
                         "ros/turtlebot3_world.yaml", "pathbench_real/map10.png",
                         "pathbench_real/map12.png", "pathbench_real/map14.png")
     c.realworld_queries_per_map = 10
+    # partial: robots on unseen partial maps (wpn_jax.partial; the paper's partial-map
+    # experiment), the connected queries of partial_maps maps of partial_kind, laser range
+    # partial_sensor_range cells, partial_sensor_beams beams, a scan after every move. These
+    # planners (the WPN ones on the belief) beside A* on the full map (the optimum).
+    c.partial_kind = "house"
+    c.partial_size = 64
+    c.partial_maps = 100
+    c.partial_sensor_range = 10.0
+    c.partial_sensor_beams = 360
+    c.partial_planners = ("A*-optimistic", "A*+frontier", "WPN", "WPN-view", "WPN-map")
+    # Robots per shard: partial.run plans for sub-batches of 8, 16, 32, ... robots, and the
+    # waypoint loop compiles once per batch size; 8 robots a shard ask for one size only.
+    c.partial_shard_size = 8
+    # ablation: WPN against its modules on the first ablation_maps maps of the generalized
+    # suite's ablation_size set (None: its largest size). 250 = shard_size: the same batch
+    # shape as the generalized set's shards, so the planners compiled there serve here.
+    c.ablation_size = None
+    c.ablation_maps = 250
+    c.ablation_planners = ("view", "map", "bagging", "WPN-view", "WPN-map", "WPN")
     # Distributed runs (eval.py --workers / --scheduler, --resume): queries per shard.
     c.shard_size = 250
     # Learned planners. Single-shot rollouts (view, map, bagging) stop after
@@ -47,11 +66,19 @@ def eval_config() -> ml_collections.ConfigDict:
     c.quick_maps_per_size = 60
     c.quick_large_queries_per_map = 1
     c.quick_houseexpo_maps = 5
-    # One SLAM map, the ROS map and the marked PathBench map: the JAX planners compile once
-    # per map shape, most of a quick run's time on a cold compile cache.
-    c.quick_realworld_maps = ("slam/intel.pgm", "ros/turtlebot3_world.yaml",
-                              "pathbench_real/map10.png")
+    # The marked PathBench map alone: the JAX planners compile once per map shape, most of
+    # a quick run's time on a cold compile cache (each map is a shape of its own).
+    c.quick_realworld_maps = ("pathbench_real/map10.png",)
     c.quick_realworld_queries_per_map = 1
+    # Quick partial and ablation suites without the waypoint planners: compiling the
+    # waypoint loop takes 1-3 minutes per shape on 2 loaded cores (measured), the whole
+    # budget of --quick. The ablation runs on the generalized quick set of the smallest
+    # size (None), whose maps and shapes the view and map planners have compiled for.
+    c.quick_partial_maps = 8
+    c.quick_partial_planners = ("A*-optimistic", "A*+frontier")
+    c.quick_ablation_size = None
+    c.quick_ablation_maps = None  # None: quick_maps_per_size
+    c.quick_ablation_planners = ("view", "map")
     return c
 
 

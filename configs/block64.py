@@ -9,6 +9,10 @@ The shipped weights (weights/block64) hold the view kernel only, a member of WPN
 (configs/_common.py, eval.bag), trained with
     python train.py --config block64 --models view --export weights/block64
 (2026-12-13, 2 cores under load: 100 epochs, 11 min, validation accuracy 0.952).
+Its BatchNorm statistics were then measured over 300 training batches (validation
+rollout success 0.886 -> 0.891 on 2,000 queries, so kept; batch_stats.json):
+    python train.py --config block64 --recompute-batch-stats weights/block64 --models view \
+        --config.train.val_rollout_queries=2000
 Evaluate (the classic planners; add --planner view for the shipped kernel):
     python eval.py --config block64 --suite generalized
 """

@@ -15,6 +15,10 @@ jobs shared it, so times are upper bounds): CAE 20 epochs, 37 min, validation MS
 Expected (python benchmarks/rollout.py --weights weights/house64, the generalized
 suite's 1,500 64x64 maps): A* success 95.9% (unreachable pairs kept); single-shot view
 25.6% (46.4% on house maps, 4.8% on uniform ones, which it never saw), map 20.3%.
+BatchNorm statistics measured over 300 training batches (python train.py --config
+house64 --recompute-batch-stats weights/house64 --config.train.val_rollout_queries=2000)
+lowered both kernels' validation rollout success (view 0.4774 -> 0.4559, map 0.3753 ->
+0.3742 on 2,000 queries), so the training statistics stay (batch_stats.json).
 """
 
 import ml_collections

@@ -32,17 +32,22 @@ def smoke_run(tmp_path_factory):
     return root, dataset_dir, workdir
 
 
-def assert_same_view_kernel(workdir, reference):
-    """The view kernels the two runs selected are bit for bit the same."""
+def assert_same_models(workdir, reference, models=("view",)):
+    """The ``models`` the two runs selected are bit for bit the same."""
     def params(d):
-        return jax.tree.leaves(nnx.state(load_kernels(d, ["view"])[0]["view"]))
+        found = load_kernels(d, models)[0]
+        assert sorted(found) == sorted(models), d
+        return {name: jax.tree.leaves(nnx.state(m)) for name, m in found.items()}
 
-    for a, b in zip(params(reference), params(workdir), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    mine, theirs = params(workdir), params(reference)
+    for name in models:
+        for a, b in zip(theirs[name], mine[name], strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
 
 
-def view_rows(workdir):
-    """The view kernel's metrics.jsonl lines (every phase), timings left out."""
+def metrics_rows(workdir, model=None):
+    """The metrics.jsonl lines (every phase; only ``model``'s phases when given), timings
+    left out."""
     rows = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
     return [{k: v for k, v in r.items() if k != "time_s"} for r in rows
-            if training.model_of_phase(r["model"]) == "view"]
+            if model is None or training.model_of_phase(r["model"]) == model]

@@ -2,6 +2,7 @@
 mid-shard, resuming from stored shards, and shard stores of another run refused."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,14 +11,17 @@ from wpn_jax import benchmark, distributed, planners
 from wpn_jax.config import load_config
 
 PLANNERS = ("A*", "Dijkstra", "GBFS", "WA*-2")
+# The suites on full maps; the partial and ablation suites have tests of their own here.
+FULL_MAP_SUITES = ("generalized", "houseexpo", "realworld", "large")
 
 
-def _run(shard_size=4, seed=0, planner_names=PLANNERS, **overrides):
+def _run(shard_size=4, seed=0, planner_names=PLANNERS, suites=FULL_MAP_SUITES, weights=None,
+         **overrides):
     config = load_config("smoke", [f"eval.seed={seed}"])
     for key, value in overrides.items():
         config.eval[key] = value
-    return distributed.RunSpec.make(config, planner_names, benchmark.SUITES, quick=True,
-                                    shard_size=shard_size)
+    return distributed.RunSpec.make(config, planner_names, suites, quick=True,
+                                    shard_size=shard_size, weights=weights)
 
 
 def _without_times(rows):
@@ -38,7 +42,9 @@ def client():
 
 
 def test_shards_cover_every_query_once_with_one_shape_per_set():
-    run = _run(planner_names=("Dijkstra", "view"))
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+
+    run = _run(planner_names=("Dijkstra", "view"), weights=WEIGHTS_DIR / "house64")
     specs = distributed.plan_shards(run)
     for suite in run.suites:
         for name, query_set in distributed.suite_sets(suite, run.eval_config, True).items():
@@ -56,7 +62,8 @@ def test_shards_cover_every_query_once_with_one_shape_per_set():
                 assert len(padded) == 1 and (planner == "view" or padded == {0})
     # The smoke quick sets have 10 queries: at most 8 a shard, 5 + 5 need no padding
     # (8 + 2 would pad the JAX planners' second shard with 6).
-    specs = distributed.plan_shards(_run(shard_size=8, planner_names=("view",)))
+    specs = distributed.plan_shards(_run(shard_size=8, planner_names=("view",),
+                                         weights=WEIGHTS_DIR / "house64"))
     assert [(s.stop - s.start, s.padded) for s in specs
             if s.maps == "8x8" and s.planner == "view"] == [(5, 5), (5, 5)]
 
@@ -183,3 +190,31 @@ def test_a_jax_planner_compiles_once_for_every_shard_of_a_set():
     results += [distributed.compute_shard(s) for s in shards[1:]]
     assert rollout.cache_size() == compiled  # the padded shard reused the program
     assert [len(r["success"]) for r in results] == [4, 4, 2]
+
+
+def test_partial_and_ablation_on_two_workers_give_the_local_rows(client):
+    # No smoke weights: their learned planners are left out ("not trained"), the
+    # partial-map searches and A* run.
+    run = _run(suites=("partial", "ablation"), partial_size=16, quick_partial_maps=5)
+    local = distributed.evaluate(run, progress=False)
+    spread = distributed.evaluate(run, client=client, progress=False)
+    assert _without_times(spread.rows) == _without_times(local.rows)
+    assert {(r["suite"], r["planner"]) for r in local.rows} == {
+        ("partial", "A*"), ("partial", "A*-optimistic"), ("partial", "A*+frontier"),
+        ("ablation", "A*")}
+    assert {(m["suite"], m["planner"]) for m in local.missing} == {
+        ("ablation", "view"), ("ablation", "map")}
+    # Robots of 8 per shard at most (one batch size for the waypoint loop), here 4.
+    partial_shards = [s for s in distributed.plan_shards(run) if s.suite == "partial"]
+    assert max(s.stop - s.start for s in partial_shards) <= 4
+
+
+def test_a_sets_time_comes_from_its_warm_shards():
+    # Three shards of 100, 100 and 50 queries; the first ran cold (first run of its
+    # program in that process): the set's time is the warm ones' per query times 250.
+    specs = [SimpleNamespace(start=a, stop=b) for a, b in ((0, 100), (100, 200), (200, 250))]
+    parts = [{"seconds": 9.0, "warm": False}, {"seconds": 1.0, "warm": True},
+             {"seconds": 0.5, "warm": True}]
+    assert distributed._set_seconds(specs, parts) == pytest.approx(1.5 / 150 * 250)
+    # No warm shard (a one-shard set, or shards stored before "warm" existed): all of it.
+    assert distributed._set_seconds(specs, [{"seconds": 2.0}] * 3) == 6.0

@@ -26,6 +26,11 @@ SCHEMA = {"suite": str, "maps": str, "planner": str, "queries": int,
           "generated_pct": float, "occupancy_pct": float}
 
 
+# The partial suite on 5 16x16 maps: the robots' scans and searches cost a fraction of
+# 64x64's, and the smoke quick set's 5 16x16 house maps compiled the generator already.
+SMALL_PARTIAL = ["--config.eval.partial_size=16", "--config.eval.quick_partial_maps=5"]
+
+
 def _run_eval(*args):
     return subprocess.run([sys.executable, str(ROOT / "eval.py"), *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
@@ -34,7 +39,7 @@ def _run_eval(*args):
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval")
-    done = _run_eval("--config", "smoke", "--quick", "--out", str(out))
+    done = _run_eval("--config", "smoke", "--quick", "--out", str(out), *SMALL_PARTIAL)
     assert done.returncode == 0, done.stderr
     return out
 
@@ -47,7 +52,69 @@ def test_quick_eval_writes_results_with_the_schema(quick_results):
             assert isinstance(row[field], kind), (field, row)
     csv_lines = (quick_results / "results.csv").read_text().splitlines()
     assert len(csv_lines) == len(rows) + 1
-    assert "## generalized" in (quick_results / "results.md").read_text()
+    tables = (quick_results / "results.md").read_text()
+    for title in ("## Main table", "## HouseExpo", "## Large maps", "## Partial maps",
+                  "## Ablation", "## Occupancy", "## generalized"):
+        assert title in tables
+
+
+def test_planners_without_weights_are_not_trained_in_the_tables(quick_results):
+    # The smoke config ships no weights: its partial and ablation suites' learned planners
+    # are left out of the rows and named in the tables.
+    rows = json.loads((quick_results / "results.json").read_text())
+    assert {r["planner"] for r in rows if r["suite"] == "partial"} == {
+        "A*", "A*-optimistic", "A*+frontier"}
+    assert {r["planner"] for r in rows if r["suite"] == "ablation"} == {"A*"}
+    tables = (quick_results / "results.md").read_text()
+    assert "| n/a | view | not trained |" in tables
+    assert "## Not trained" in tables and "- map: " in tables
+
+
+def test_partial_rows_against_the_full_map_optimum(quick_results):
+    rows = {(r["suite"], r["planner"]): r
+            for r in json.loads((quick_results / "results.json").read_text())}
+    reference = rows[("partial", "A*")]
+    assert reference["path_excess_pct"] == pytest.approx(0.0, abs=1e-9)
+    for name in ("A*-optimistic", "A*+frontier"):
+        row = rows[("partial", name)]
+        # Connected queries only, and both robots are complete on a finite map.
+        assert row["success_rate"] == 100.0 == reference["success_rate"]
+        # No robot travels less than the full-map optimum.
+        assert row["path_excess_pct"] >= 0.0
+        assert row["queries"] == reference["queries"]
+
+
+def test_an_optimistic_robot_on_an_empty_map_travels_the_optimum():
+    # Hand-made: nothing to discover, so the first plan is the optimal one.
+    config = load_config("smoke").eval
+    grids = np.zeros((2, 12, 12), bool)
+    starts, goals = np.array([[0, 0], [11, 0]]), np.array([[11, 11], [0, 5]])
+    out = benchmark.plan_partial(benchmark.partial_plan_fn("A*-optimistic", None, config),
+                                 grids, starts, goals, config)
+    assert out.success.all()
+    np.testing.assert_allclose(out.length, [11 * np.sqrt(2), 5 * np.sqrt(2) + 6])
+
+
+def test_the_partial_set_holds_connected_queries_and_the_ablation_the_generalized_maps():
+    config = load_config("smoke", [a[len("--config."):] for a in SMALL_PARTIAL]).eval
+    robots = benchmark.partial_set(config, quick=True)
+    a_star = planners.get_planner("A*")(robots.grids, robots.starts, robots.goals)
+    assert a_star.success.all() and robots.num_queries <= config.quick_partial_maps
+    ablation = benchmark.ablation_set(config, quick=True)
+    generalized = next(benchmark.generalized_sets(config, quick=True))
+    assert ablation.suite == "ablation" and ablation.name == generalized.name
+    np.testing.assert_array_equal(ablation.grids, generalized.grids)
+
+
+def test_paper_comparison_puts_the_paper_beside_ours():
+    row = {"suite": "generalized", "maps": "64x64", "planner": "A*", "success_rate": 97.0,
+           "path_excess_pct": 0.0, "search_pct": 9.0, "time_per_query_s": 1e-4}
+    missing = [{"suite": "generalized", "maps": "64x64", "planner": "VIN64",
+                "reason": "no weights/vin64"}]
+    table = benchmark.paper_comparison([row], missing)
+    assert "| A* | 97.00 (98.13) | 0.00 | 9.00 (10.82) | 0.0001 (0.0327) |" in table
+    assert "| VIN64 | not trained | not trained |" in table
+    assert "| WPN | not run (98.13) |" in table
 
 
 def test_quick_eval_rows_make_sense(quick_results):
@@ -98,6 +165,8 @@ def test_a_bad_argument_is_a_clear_error_on_the_command_line():
     (["--workers", "0"], "--workers must be at least 1, got 0"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "not allowed with argument"),
     (["--shard-size", "0"], "shard size must be a positive integer, got 0"),
+    (["--config.eval.quick_partial_planners=('GBFS',)"],
+     "eval.quick_partial_planners: 'GBFS' cannot run there"),
 ])
 def test_bad_arguments_are_clear_errors(args, fragment, capsys, tmp_path):
     assert _main("--config", "smoke", "--quick", "--out", str(tmp_path), *args) == 2
@@ -106,7 +175,8 @@ def test_bad_arguments_are_clear_errors(args, fragment, capsys, tmp_path):
 
 def test_quick_eval_draws_a_figure_per_query_set(quick_results):
     rows = json.loads((quick_results / "results.json").read_text())
-    expected = {f"{r['suite']}-{r['maps']}.png" for r in rows}
+    sets = {f"{r['suite']}-{r['maps']}.png" for r in rows}
+    expected = sets | {f"pareto-{name}" for name in sets}
     figures = quick_results / "figures"
     assert {p.name for p in figures.glob("*.png")} == expected
     image = np.asarray(Image.open(figures / "generalized-16x16.png").convert("RGB"), int)
@@ -119,9 +189,10 @@ def test_resume_reuses_every_shard_and_refuses_another_seed(quick_results, tmp_p
     out = tmp_path / "out"
     shutil.copytree(quick_results, out)
     assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
-                 "--config.eval.seed=1") == 2
+                 *SMALL_PARTIAL, "--config.eval.seed=1") == 2
     assert "eval_config.seed: 0 in the shards, 1 now" in capsys.readouterr().err
-    assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume") == 0
+    assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
+                 *SMALL_PARTIAL) == 0
     shards = len(list((out / "shards").glob("*_*.json")))
     assert f"0 shards computed, {shards} reused" in capsys.readouterr().out
     # Stored shards keep their timings too: the very same results.
@@ -165,7 +236,7 @@ def test_realworld_sets_use_map10_s_markers_and_reachable_random_pairs():
     assert set(sets) == {"intel", "aces", "csail", "turtlebot3_world", "map10", "map12",
                          "map14"}
     quick = [s.name for s in benchmark.realworld_sets(config, quick=True)]
-    assert quick == ["intel", "turtlebot3_world", "map10"]
+    assert quick == ["map10"]
     _, start, goal = maps.load_image_with_endpoints(ROOT / "data/pathbench_real/map10.png")
     assert sets["map10"].starts.tolist() == [list(start)]
     assert sets["map10"].goals.tolist() == [list(goal)]
@@ -176,7 +247,7 @@ def test_realworld_sets_use_map10_s_markers_and_reachable_random_pairs():
 
 
 def test_the_command_line_run_is_reproduced_bit_for_bit_in_another_process(quick_results):
-    config = load_config("smoke")
+    config = load_config("smoke", [a[len("--config."):] for a in SMALL_PARTIAL])
     run = distributed.RunSpec.make(config, config.eval.planners, benchmark.SUITES, quick=True)
     rows = [eval_script._json_safe(r) for r in distributed.evaluate(run, progress=False).rows]
     saved = json.loads((quick_results / "results.json").read_text())

@@ -8,7 +8,7 @@ from flax import nnx
 from wpn_jax import maps
 from wpn_jax.config import load_config
 from wpn_jax.models import CAE, LSTMKernel, create, encode, kernel_policy, to_cae_input
-from wpn_jax.training import _ratio, make_train, to_model
+from wpn_jax.training import epoch_means, make_train, to_model
 
 
 def _sequences(batch=4, steps=6, inputs=12, seed=0):
@@ -68,7 +68,7 @@ def test_one_gradient_step_lowers_the_loss():
         first = fns.train_step(fns.init(), *batch)
         second = fns.train_step({**first, "sums": jnp.zeros(3)}, *batch)
         # Training-mode batch loss (what the step minimises) before and after one step.
-        assert _ratio(second["sums"])[0] < _ratio(first["sums"])[0], name
+        assert epoch_means(second["sums"])[0] < epoch_means(first["sums"])[0], name
 
 
 def _forward(model, x):
@@ -110,3 +110,23 @@ def test_to_model_holds_the_state():
     state = fns.init()
     model = to_model(fns, state)
     assert isinstance(model, LSTMKernel) and model.hidden_size == config.train.hidden_size
+
+
+def test_population_statistics_of_one_batch_make_eval_mode_equal_train_mode():
+    # With a single batch the population is the batch: eval mode with the measured
+    # statistics must then give train mode's outputs (which normalise by the batch).
+    from wpn_jax.models.lstm import set_population_statistics
+
+    model = LSTMKernel(12, 8, rngs=nnx.Rngs(0))
+    rng = np.random.default_rng(0)
+    x = rng.normal(2.0, 3.0, (6, 9, 12)).astype(np.float32)
+    mask = np.ones((6, 9), bool)
+    mask[:, 6:] = False  # padding: outside every statistic
+    x[:, 6:] = 1e3
+    set_population_statistics(model, lambda: [(x, mask)])
+    real = x[:, :6].reshape(-1, 12)
+    np.testing.assert_allclose(model.norm_in.mean[...], real.mean(0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(model.norm_in.var[...], real.var(0), rtol=1e-4)
+    train = nnx.merge(*nnx.split(model))(x, mask, train=True)  # a copy: stats untouched
+    np.testing.assert_allclose(model(x, mask, train=False)[:, :6], train[:, :6],
+                               rtol=1e-4, atol=1e-4)

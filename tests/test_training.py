@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_same_view_kernel, train_script, view_rows
+from conftest import assert_same_models, metrics_rows, train_script
 from flax import nnx
 
 from wpn_jax import data, maps, training
@@ -84,8 +84,8 @@ def test_resume_after_interruption_gives_the_same_parameters(smoke_run, capsys):
         assert train_script.main(args + ["--config.train.stop_after_steps=5"]) == 130
         assert "rerun the same command to resume" in capsys.readouterr().err
     assert train_script.main(args) == 0
-    assert_same_view_kernel(workdir, full)
-    assert view_rows(workdir) == view_rows(full)
+    assert_same_models(workdir, full)
+    assert metrics_rows(workdir, "view") == metrics_rows(full, "view")
 
 
 def test_checkpoint_of_another_config_lists_the_fields(smoke_run, capsys):
@@ -231,3 +231,29 @@ def test_a_torn_last_log_line_is_dropped_on_resume(tmp_path):
     assert logger.records() == lines
     logger.forget("view", after_epoch=2)
     assert logger.path.read_text() == "".join(json.dumps(r) + "\n" for r in lines)
+
+
+def test_recomputed_batch_stats_are_kept_only_where_they_help(smoke_run, tmp_path, capsys):
+    root, dataset_dir, _ = smoke_run
+    weights = tmp_path / "weights"
+    shutil.copytree(root / "weights", weights)
+    before = {n: m for n, m in load_kernels(weights)[0].items()}
+    assert train_script.main(["--config", "smoke", "--data", str(dataset_dir),
+                              "--recompute-batch-stats", str(weights),
+                              "--stats-batches", "3"]) == 0
+    report = json.loads((weights / training.BATCH_STATS_RECORD).read_text())
+    assert set(report) == {"view", "map"}
+    after = load_kernels(weights)[0]
+    printed = capsys.readouterr().out
+    for name in ("view", "map"):
+        assert f"{name}: validation rollout success" in printed
+        old, new = (np.asarray(m.norm_in.mean[...]) for m in (before[name], after[name]))
+        assert report[name]["kept"] == (report[name]["after"] > report[name]["before"])
+        assert np.array_equal(old, new) != report[name]["kept"]
+        for a, b in zip(jax.tree.leaves(nnx.state(before[name], nnx.Param)),
+                        jax.tree.leaves(nnx.state(after[name], nnx.Param)), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # weights untouched
+    # The CAE is rewritten unchanged.
+    for a, b in zip(jax.tree.leaves(nnx.state(before["cae"])),
+                    jax.tree.leaves(nnx.state(after["cae"])), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

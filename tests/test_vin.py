@@ -233,6 +233,25 @@ def test_vin_smoke_trains_end_to_end_and_resumes(vin_smoke_run):
     assert np.all(np.isfinite(out.length) == out.success)
 
 
+def test_warm_start_takes_the_weights_of_another_size_and_k(vin_smoke_run):
+    """train.init_from: exported 8x8 weights start a VIN of another K and map size;
+    another l_h is refused, naming the field."""
+    root, _, _ = vin_smoke_run
+    source, _ = vin_training.load_vin(root / "weights")
+    config = load_config("vin_smoke")
+    config.train.init_from = str(root / "weights")
+    _, fresh = nnx.split(zeros_vin(8, 10, 9), nnx.Param)  # vin_smoke's l_h, l_q; K 9
+    started = vin_training.warm_start_params(config, fresh)
+    _, want = nnx.split(source, nnx.Param)
+    for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(started), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert any(np.any(np.asarray(b) != 0) for b in jax.tree.leaves(started))
+    config.vin.hidden = 9
+    _, other = nnx.split(zeros_vin(9, 10, 9), nnx.Param)
+    with pytest.raises(vin_training.CheckpointError, match="train.init_from=.*l_h 8.*l_h 9"):
+        vin_training.warm_start_params(config, other)
+
+
 def test_vin_weights_errors_name_the_problem(tmp_path):
     with pytest.raises(vin_training.CheckpointError, match="no config.json"):
         vin_training.load_vin(tmp_path)

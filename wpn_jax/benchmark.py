@@ -1,9 +1,11 @@
 """The benchmark suites: query sets, planners run on them, one row of metrics each.
 
 A suite yields :class:`QuerySet` s (maps, starts, goals, optimal lengths); every planner
-runs on every set (in shards, :mod:`wpn_jax.distributed`) and :func:`summarise` turns its
-per-query output into a results row with the metrics of :mod:`wpn_jax.metrics`. Rows are
-plain dicts (the results.json schema).
+of the suite (:func:`suite_planners`) runs on every set (in shards,
+:mod:`wpn_jax.distributed`) and :func:`summarise` turns its per-query output into a
+results row with the metrics of :mod:`wpn_jax.metrics`. Rows are plain dicts (the
+results.json schema). The ``partial`` suite drives robots on partial maps
+(:func:`plan_partial`); ``ablation`` runs WPN and its modules on one generalized set.
 """
 
 from __future__ import annotations
@@ -16,10 +18,19 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from wpn_jax import astar, maps, metrics, planners, viz
+from wpn_jax import astar, maps, metrics, partial, planners, sensors, viz
+from wpn_jax.errors import WpnError
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-SUITES = ("generalized", "houseexpo", "realworld", "large")
+SUITES = ("generalized", "houseexpo", "realworld", "large", "partial", "ablation")
+# The waypoint planners: they also plan on partial maps (on the belief, wpn_jax.partial).
+WPN_PLANNERS = ("WPN", "WPN-view", "WPN-map")
+# Learned planners that load their own weights on their first call, and where from
+# (planners.vin_planner's, planners.mpnet_planner's defaults).
+OWN_WEIGHTS_DIRS = {"VIN64": "vin64", "MPNet": "mpnet64"}
+# The partial suite's maps: a key stream of their own (fold_in of the seed), apart from
+# the generalized sets' (100 * size index + kind).
+PARTIAL_STREAM = 7001
 # realworld: random pairs are redrawn until A* joins them, at most this many draws a query.
 MAX_DRAWS_PER_QUERY = 50
 
@@ -176,6 +187,125 @@ def _reachable_pairs(grid, count: int, rng, path) -> tuple[np.ndarray, np.ndarra
                      f"{MAX_DRAWS_PER_QUERY * count} draws")
 
 
+def partial_set(config, quick: bool = False) -> QuerySet:
+    """The partial suite's robots: the connected queries (a robot cannot reach the others,
+    whatever it plans) of ``partial_maps`` unseen ``partial_kind`` maps of
+    ``partial_size``, from the seed."""
+    count = config.quick_partial_maps if quick else config.partial_maps
+    size = config.partial_size
+    key = jax.random.fold_in(jax.random.key(config.seed), PARTIAL_STREAM)
+    batch = maps.generate(key, config.partial_kind, size, size, count)
+    keep = np.asarray(batch.connected)
+    if not keep.any():
+        raise ValueError(f"partial_maps {count}: none of the {config.partial_kind} maps has "
+                         "a connected query")
+    grids, starts, goals = (np.asarray(x)[keep] for x in (batch.grid, batch.start, batch.goal))
+    return QuerySet("partial", f"{size}x{size}", grids, starts, goals, None,
+                    np.ones(len(grids), bool))
+
+
+def ablation_set(config, quick: bool = False) -> QuerySet:
+    """The ablation suite's queries: the first ``ablation_maps`` maps of the generalized
+    set of ``ablation_size`` (None: the largest size), the same maps as there; ``quick``:
+    ``quick_ablation_maps`` (None: the quick set's) of ``quick_ablation_size`` (None: the
+    smallest)."""
+    if quick:
+        size = config.quick_ablation_size or min(config.sizes)
+        count = config.quick_ablation_maps or config.quick_maps_per_size
+    else:
+        size, count = config.ablation_size or max(config.sizes), config.ablation_maps
+    return dataclasses.replace(generalized_set(config, size, count), suite="ablation")
+
+
+def suite_planners(suite: str, config, names, quick: bool = False) -> tuple[str, ...]:
+    """The planners of ``suite``: ``names`` (the run's, but the partial-map ones) on the
+    full-map suites; A* (on the full map: the optimum) and ``partial_planners`` on partial
+    maps; A* and ``ablation_planners`` in the ablation (``quick_*`` for ``quick``).
+    Unknown names are a ValueError naming the field."""
+    if suite not in ("partial", "ablation"):
+        return tuple(n for n in names if n not in partial.PLANNERS)
+    field = ("quick_" if quick else "") + f"{suite}_planners"
+    chosen = config[field]
+    allowed = ((*partial.PLANNERS, *WPN_PLANNERS) if suite == "partial"
+               else (*planners.PLANNERS, *planners.LEARNED))
+    wrong = [n for n in chosen if n not in allowed]
+    if wrong:
+        raise ValueError(f"eval.{field}: {', '.join(map(repr, wrong))} cannot run there; "
+                         f"known: {', '.join(allowed)}")
+    return tuple(dict.fromkeys(("A*", *chosen)))
+
+
+def wpn_kernel(name: str, kernels: dict, options):
+    """The global kernel and max_it of the waypoint planner ``name``, as
+    ``planners.LEARNED`` builds them (WPN: the bag, ``wpn_max_it``; WPN-view / WPN-map: one
+    kernel, ``wpn_kernel_max_it``)."""
+    from wpn_jax import wpn
+
+    if name == "WPN":
+        return planners.bag_kernel(kernels), options.wpn_max_it
+    needs = {"WPN-view": ("view",), "WPN-map": ("map", "cae")}[name]
+    missing = [m for m in needs if m not in kernels]
+    if missing:
+        raise ValueError(f"the trained weights given have no {' or '.join(missing)} model")
+    kernel = (wpn.view_kernel(kernels["view"]) if name == "WPN-view"
+              else wpn.map_kernel(kernels["map"], kernels["cae"]))
+    return kernel, options.wpn_kernel_max_it
+
+
+def partial_plan_fn(name: str, kernels: dict | None, options):
+    """The ``wpn_jax.partial`` plan_fn of partial-map planner ``name``."""
+    if name in partial.PLANNERS:
+        return partial.PLANNERS[name]
+    kernel, max_it = wpn_kernel(name, kernels or {}, options)
+    return partial.make_wpn_plan_fn(kernel, max_it=max_it)
+
+
+def partial_config(options) -> partial.PartialConfig:
+    """The robots' sensor (``partial_sensor_range`` cells, ``partial_sensor_beams``)."""
+    return partial.PartialConfig(sensors.SensorParams(float(options.partial_sensor_range),
+                                                      int(options.partial_sensor_beams)))
+
+
+def plan_partial(plan_fn, grids, starts, goals, options) -> planners.PlannerOutput:
+    """Robots driven by ``plan_fn`` on partial maps (``partial.run``) as a planner's output:
+    the travelled length (inf when the goal was not reached), the cells expanded by all of
+    a robot's plans, the wall time with sensing and replanning, compilation left out."""
+    config = partial_config(options)
+    partial.warm_up(grids, starts, goals, plan_fn, config)
+    res = partial.run(grids, starts, goals, plan_fn, config)
+    return planners.PlannerOutput(success=res.success,
+                                  length=np.where(res.success, res.length, np.inf),
+                                  final_cell=res.final_cell, expanded=res.expanded,
+                                  generated=res.generated, seconds=res.seconds)
+
+
+def untrained(name: str, kernels: dict | None, options, shape) -> str | None:
+    """Why planner ``name`` cannot run on maps of ``shape`` for want of trained weights
+    (None: it can; classic searches always can). The tables show it "not trained"."""
+    if name in planners.PLANNERS or name in partial.PLANNERS:
+        return None
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+
+    kernels = kernels or {}
+    if name == "VIN" and "vin" not in kernels:
+        # planners.vin_planner's rule: weights/vin<S> for S x S maps.
+        h, w = shape
+        vin = WEIGHTS_DIR / f"vin{h}"
+        return None if h == w and vin.is_dir() else f"no {vin}"
+    if name in OWN_WEIGHTS_DIRS:  # they look for their weights when they first plan
+        found = WEIGHTS_DIR / OWN_WEIGHTS_DIRS[name]
+        return None if found.is_dir() else f"no {found}"
+    if name in ("WPN", "bagging"):
+        missing = [str(WEIGHTS_DIR / b) for b in options.bag if not (WEIGHTS_DIR / b).is_dir()]
+        if missing:
+            return f"its bag needs {', '.join(missing)}"
+    try:
+        planners.get_planner(name, kernels, options)
+    except (ValueError, WpnError) as err:
+        return str(err)
+    return None
+
+
 def query_set(suite: str, config, name: str, quick: bool = False) -> QuerySet:
     """The set ``name`` of ``suite`` alone (the same as in :func:`query_sets`), built
     without the suite's other sets; an unknown name lists the known ones."""
@@ -201,6 +331,11 @@ def query_set(suite: str, config, name: str, quick: bool = False) -> QuerySet:
         if name in known:
             large = config.large_maps[known.index(name)]
             return next(large_sets(config, quick, only=large))
+    elif suite in ("partial", "ablation"):
+        only = (partial_set if suite == "partial" else ablation_set)(config, quick)
+        known = [only.name]
+        if name in known:
+            return only
     else:
         raise ValueError(f"unknown suite {suite!r}; known suites: {', '.join(SUITES)}")
     raise ValueError(f"suite {suite!r} has no set {name!r}; its sets: {', '.join(known)}")
@@ -216,6 +351,10 @@ def query_sets(suite: str, config, quick: bool = False) -> Iterator[QuerySet]:
         return realworld_sets(config, quick)
     if suite == "large":
         return large_sets(config, quick)
+    if suite == "partial":
+        return iter([partial_set(config, quick)])
+    if suite == "ablation":
+        return iter([ablation_set(config, quick)])
     raise ValueError(f"unknown suite {suite!r}; known suites: {', '.join(SUITES)}")
 
 
@@ -240,29 +379,32 @@ def summarise(query_set: QuerySet, planner: str, out: planners.PlannerOutput,
     }
 
 
-def load_weights(planner_names, directory: Path | None, bag: tuple[str, ...]) -> dict | None:
+def load_weights(planner_names, directory: Path | None, bag: tuple[str, ...],
+                 required: bool = False, load: bool = True) -> dict | None:
     """The trained models the learned planners among ``planner_names`` need (None if
     none does: classic searches, VIN): ``directory``'s, and for the bags (WPN, bagging)
-    ``"bag"``: the shipped weights of each config named in ``bag``."""
+    ``"bag"``: the shipped weights of each config named in ``bag``, when all exist. A
+    missing ``directory`` gives no models (its planners are "not trained", see
+    :func:`untrained`), or a ValueError when ``required`` (weights the user named);
+    ``load=False`` checks that only."""
     learned = [name for name in planner_names
                if name in planners.LEARNED and name not in planners.OWN_WEIGHTS]
     if not learned:
         return None
-    from wpn_jax import checkpoint  # orbax: slow to import, and searches need none of it
-
-    kernels = checkpoint.load_kernels(_existing(directory, learned))[0]
-    if {"WPN", "bagging"} & set(learned):
-        kernels["bag"] = [checkpoint.load_kernels(_existing(checkpoint.WEIGHTS_DIR / name,
-                                                            learned))[0] for name in bag]
-    return kernels
-
-
-def _existing(directory: Path | None, learned) -> Path:
-    if directory is None or not Path(directory).exists():
+    present = directory is not None and Path(directory).exists()
+    if required and not present:
         raise ValueError(f"no trained weights in {directory} (learned planners "
                          f"{', '.join(learned)}); train them with python train.py --config "
                          "NAME --export DIR, or pass --weights DIR")
-    return Path(directory)
+    if not load:
+        return None
+    from wpn_jax import checkpoint  # orbax: slow to import, and searches need none of it
+
+    kernels = checkpoint.load_kernels(Path(directory))[0] if present else {}
+    bag_dirs = [checkpoint.WEIGHTS_DIR / name for name in bag]
+    if {"WPN", "bagging"} & set(learned) and all(d.is_dir() for d in bag_dirs):
+        kernels["bag"] = [checkpoint.load_kernels(d)[0] for d in bag_dirs]
+    return kernels
 
 
 TABLE_COLUMNS = ("maps", "planner", "queries", "success_rate", "path_excess_pct",
@@ -290,25 +432,193 @@ def markdown_tables(rows: list[dict]) -> str:
     return "\n".join(parts)
 
 
-def save_query_figure(query_set: QuerySet, planner_names, optimal_length: np.ndarray,
-                      path: Path) -> None:
-    """The set's longest solvable query, each search planner's path and searched cells
-    side by side (learned planners join this figure as they land)."""
+# The paper's main table: these metrics per map size (cells "a / b / c / d").
+MAIN_METRICS = ("success_rate", "path_excess_pct", "search_pct", "time_per_query_s")
+# The suites' tables, titled as in the paper (results.md).
+TITLES = {"generalized": "Main table: unseen uniform + house maps (the paper's main table)",
+          "houseexpo": "HouseExpo floor plans", "realworld": "Real-world maps",
+          "large": "Large maps (Moving AI 512x512), all maps together",
+          "partial": "Partial maps (laser sensor; A* on the full map as reference)",
+          "ablation": "Ablation: WPN against its modules"}
+NOT_TRAINED = "not trained"
+
+
+# The paper's numbers on unseen 64x64 maps (uniform + house), as DESIGN.md quotes them
+# from its main table: success %, path excess %, search %, s per query (Python, one map at
+# a time). Absent: not quoted there.
+PAPER_64 = {
+    "A*": {"success_rate": 98.13, "search_pct": 10.82, "time_per_query_s": 0.0327},
+    "WPN": {"success_rate": 98.13, "path_excess_pct": 23.6, "search_pct": 2.03,
+            "time_per_query_s": 1.667},
+    "WPN-map": {"path_excess_pct": 14.6, "search_pct": 2.53},
+    "view": {"success_rate": 57.33},
+    "map": {"success_rate": 46.13},
+    "VIN": {"success_rate": 26.2},
+    "MPNet": {"success_rate": 16.27},
+}
+# The planners of the paper's main table, in its order, and the searches added here.
+PAPER_PLANNERS = ("WPN", "WPN-view", "WPN-map", "A*", "VIN", "VIN64", "bagging", "view",
+                  "map", "MPNet", "WA*-1.5", "WA*-2", "WA*-5", "GBFS", "Dijkstra")
+
+
+def paper_comparison(rows: list[dict], missing: list[dict] = (), maps: str = "64x64") -> str:
+    """A markdown table of the generalized ``maps`` rows beside the paper's numbers
+    (``PAPER_64``): per metric "ours (paper)"; planners with no row are "not trained"
+    (their weights are missing) or "not run"."""
+    by = {r["planner"]: r for r in rows if (r["suite"], r["maps"]) == ("generalized", maps)}
+    absent = {m["planner"] for m in missing if (m["suite"], m["maps"]) == ("generalized", maps)}
+    lines = ["| planner | " + " | ".join(MAIN_METRICS) + " |", "|---|" + "---|" * 4]
+    for name in PAPER_PLANNERS:
+        paper = PAPER_64.get(name, {})
+        if name not in by:
+            if name in PAPER_64 or name in absent:
+                state = NOT_TRAINED if name in absent else "not run"
+                lines.append(f"| {name} | " + " | ".join(
+                    f"{state} ({_cell(m, paper[m])})" if m in paper else state
+                    for m in MAIN_METRICS) + " |")
+            continue
+        lines.append(f"| {name} | " + " | ".join(
+            _cell(m, by[name][m]) + (f" ({_cell(m, paper[m])})" if m in paper else "")
+            for m in MAIN_METRICS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _main_cell(row: dict | None) -> str:
+    if row is None:
+        return NOT_TRAINED
+    return " / ".join(_cell(m, row[m]) for m in MAIN_METRICS)
+
+
+def _pooled(rows: list[dict]) -> dict:
+    """Rows of one planner on several sets as one row: means weighted by queries (path
+    excess by solved queries, as it averages over those)."""
+    queries = np.array([r["queries"] for r in rows], float)
+    solved = queries * np.array([r["success_rate"] for r in rows]) / 100.0
+    out = {"maps": "all", "planner": rows[0]["planner"], "queries": int(queries.sum())}
+    for column in TABLE_COLUMNS[3:]:
+        values = np.array([np.nan if r[column] is None else r[column] for r in rows], float)
+        weights = solved if column == "path_excess_pct" else queries
+        keep = np.isfinite(values) & (weights > 0)
+        out[column] = (float(np.average(values[keep], weights=weights[keep]))
+                       if keep.any() else float("nan"))
+    return out
+
+
+def _flat_table(rows: list[dict], columns=TABLE_COLUMNS) -> list[str]:
+    return (["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+            + ["| " + " | ".join(_cell(c, r[c]) for c in columns) + " |" for r in rows])
+
+
+def paper_tables(rows: list[dict], missing: list[dict] = ()) -> str:
+    """The paper's tables from results rows: the main table (planners x map sizes:
+    success % / path excess % / search % / s per query), HouseExpo, large maps (pooled
+    over maps), partial maps, the ablation, and the maps' occupancy; ``missing`` (dicts of
+    ``suite``, ``maps``, ``planner``, ``reason``) appear as "not trained"."""
+    parts = []
+    suites = list(dict.fromkeys([*(r["suite"] for r in rows), *(m["suite"] for m in missing)]))
+    for suite in suites:
+        mine = [r for r in rows if r["suite"] == suite]
+        absent = [m for m in missing if m["suite"] == suite]
+        names = list(dict.fromkeys([*(r["planner"] for r in mine),
+                                    *(m["planner"] for m in absent)]))
+        parts += [f"## {TITLES[suite]}", ""]
+        if suite in ("generalized", "realworld"):
+            sets = list(dict.fromkeys([*(r["maps"] for r in mine),
+                                       *(m["maps"] for m in absent)]))
+            by = {(r["planner"], r["maps"]): r for r in mine}
+            parts += [f"Cells: {' / '.join(MAIN_METRICS)}.", "",
+                      "| planner | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
+            parts += [f"| {n} | " + " | ".join(_main_cell(by.get((n, m))) for m in sets) + " |"
+                      for n in names]
+        else:
+            shown = []
+            for name in names:
+                of = [r for r in mine if r["planner"] == name]
+                shown.append(_pooled(of) if suite == "large" and len(of) > 1 else
+                             of[0] if of else None)
+            parts += _flat_table([r for r in shown if r is not None])
+            parts += [f"| n/a | {n} | {NOT_TRAINED} |" for n, r in zip(names, shown, strict=True)
+                      if r is None]
+        parts.append("")
+    occupancy = {(r["suite"], r["maps"]): r for r in rows}
+    parts += ["## Occupancy of the test maps", "", "| suite | maps | queries | occupancy % |",
+              "|---|---|---|---|"]
+    parts += [f"| {s} | {m} | {r['queries']} | {r['occupancy_pct']:.2f} |"
+              for (s, m), r in occupancy.items()]
+    if missing:
+        parts += ["", "## Not trained", ""]
+        reasons = {(m["planner"], m["reason"]): None for m in missing}
+        parts += [f"- {planner}: {reason}" for planner, reason in reasons]
+    return "\n".join(parts) + "\n"
+
+
+def _longest_solvable(query_set: QuerySet, optimal_length: np.ndarray) -> int | None:
     solvable = np.flatnonzero(query_set.connected & np.isfinite(optimal_length))
     if not solvable.size:
+        return None
+    return int(solvable[np.argmax(optimal_length[solvable])])
+
+
+def _repeated(query_set: QuerySet, i: int, batch: int):
+    """Query ``i`` repeated ``batch`` times, a shared map kept shared: the batch shape the
+    set's shards had, so that a JAX planner reuses the program compiled for them (a
+    waypoint loop takes minutes to compile)."""
+    grids = query_set.grids if query_set.grids.ndim == 2 else query_set.grids[[i] * batch]
+    return grids, query_set.starts[[i] * batch], query_set.goals[[i] * batch]
+
+
+def save_query_figure(query_set: QuerySet, planner_names, optimal_length: np.ndarray,
+                      path: Path, waypoint_planner=None) -> None:
+    """The set's longest solvable query, as the paper's Figure 1: ``waypoint_planner``
+    (``(name, global kernel, max_it, batch)``; ``batch``: its shards' batch size) with its
+    waypoints and the cells its A* calls searched, beside A*'s path and searched cells;
+    with no waypoint planner (None), every search planner's."""
+    i = _longest_solvable(query_set, optimal_length)
+    if i is None:
         return
-    i = int(solvable[np.argmax(optimal_length[solvable])])
     grid = query_set.grids if query_set.grids.ndim == 2 else query_set.grids[i]
     start, goal = query_set.starts[i], query_set.goals[i]
     panels = {}
+    if waypoint_planner is not None:
+        from wpn_jax import wpn
+
+        name, kernel, max_it, batch = waypoint_planner
+        found = wpn.plan_batch(kernel, *_repeated(query_set, i, batch), max_it=max_it,
+                               return_masks=True)
+        search = 100.0 * found.expanded[0] / grid.size
+        panels[f"{name}: length {found.length[0]:.1f}, search {search:.1f}%"] = \
+            viz.wpn_panel(found, 0)
+        planner_names = ["A*"]
     for name in planner_names:
         if name not in planners.SEARCH_OPTIONS:
             continue
         result = astar.plan(grid, start, goal, return_masks=True,
                             **planners.SEARCH_OPTIONS[name])
         search = 100.0 * result.expanded / grid.size
-        panels[f"{name}: length {result.length:.1f}, search {search:.1f}%"] = {
-            "path": result.path, "expanded_mask": result.expanded_mask,
-            "generated_mask": result.generated_mask}
+        panels[f"{name}: length {result.length:.1f}, search {search:.1f}%"] = \
+            viz.search_panel(result)
     viz.save_side_by_side(path, grid, start, goal, panels,
                           suptitle=f"{query_set.suite} {query_set.name}, query {i}")
+
+
+def save_partial_figure(query_set: QuerySet, name: str, plan_fn, options, path: Path,
+                        batch: int = 1) -> None:
+    """One robot of the partial suite (its longest optimal query) driven by ``plan_fn``,
+    frame by frame (the paper's Figure 7); ``batch`` copies of it run (the shards' batch
+    size, whose programs are compiled), the first is drawn."""
+    optimal = partial.optimal_lengths(query_set.grids, query_set.starts, query_set.goals)
+    i = _longest_solvable(query_set, optimal)
+    if i is None:
+        return
+    config = partial_config(options)
+    one = partial.run(*_repeated(query_set, i, batch), plan_fn, config, record=0)
+    viz.save_partial_frames(path, query_set.grids[i], query_set.starts[i], query_set.goals[i],
+                            one.frames, title=f"{name} on a partial {query_set.name} map "
+                            f"(sensor range {config.sensor.max_range:g}), query {i}: "
+                            f"{'reached' if one.success[0] else 'failed'}, "
+                            f"{one.replans[0]} replans")
+
+
+def save_tradeoff_figure(rows: list[dict], path: Path, title: str) -> None:
+    """Search % against path excess % of every planner of ``rows`` (the Pareto view)."""
+    viz.tradeoff_figure(rows, title=title).savefig(path, dpi=120)

@@ -272,6 +272,24 @@ def load_kernels(path, models=MODELS):
     return out, config
 
 
+def single_model_config(path, kind: str, belongs, make_them: str) -> tuple[Path, object]:
+    """(path, config) of a training workdir or exported weights of a single-model config
+    (``kind``: "VIN", "MPNet"; ``belongs(config)`` tells its configs); a bare name is
+    looked up in ``weights/``. CheckpointError when there is no config or another kind's;
+    ``make_them`` is the command that makes such weights."""
+    path = Path(path)
+    if not path.exists() and len(path.parts) == 1:
+        path = WEIGHTS_DIR / path
+    if not (path / CONFIG_FILE).exists():
+        raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a training run or exported "
+                              f"weights of {kind} ({make_them} makes them)")
+    config = load_config(path)
+    if not belongs(config):
+        raise CheckpointError(f"{path}: config {config.get('name')!r} is not one of the "
+                              f"{kind} configs")
+    return path, config
+
+
 def export_weights(workdir, dest, models=MODELS) -> Path:
     """Write the finished models of training run ``workdir`` to ``dest`` (parameters and
     BatchNorm statistics, the config, the run's records). ``dest`` appears whole or not

@@ -41,9 +41,15 @@ from wpn_jax.errors import WpnError
 DEFAULT_SHARD_SIZE = 250
 CONNECT_TIMEOUT_S = 5
 RUN_FILE = "run.json"
-# Fields of a shard result that are per-query arrays (the rest: "shard", "seconds").
+# Fields of a shard result that are per-query arrays (the rest: "shard", "seconds",
+# "warm").
 ARRAYS = {"success": bool, "length": np.float64, "final_cell": np.int64,
           "expanded": np.int64, "generated": np.int64}
+# (planner, grids shape) this process has planned before: its later shards are "warm".
+# The first run of a compiled program on XLA's CPU backend costs about half a compile
+# more (measured on jax 0.10.2, whether or not it was compiled ahead), so a set's time
+# per query comes from its warm shards where it has some.
+_PLANNED_SHAPES: set = set()
 
 
 class DistributedError(WpnError, RuntimeError):
@@ -70,21 +76,32 @@ class RunSpec:
              shard_size: int | None = None) -> RunSpec:
         """The run of ``planner_names`` on ``suites`` with the experiment ``config``;
         ``shard_size`` defaults to ``config.eval.shard_size`` if set, else 250."""
-        names = tuple(planner_names)
+        names, suites = tuple(planner_names), tuple(suites)
         size = shard_size if shard_size is not None else config.eval.get("shard_size", None)
         size = DEFAULT_SHARD_SIZE if size is None else size
         if isinstance(size, bool) or not isinstance(size, int) or size < 1:
             raise DistributedError(f"shard size must be a positive integer, got {size!r}")
-        learned = any(name in planners.LEARNED for name in names)
+        every = {n for suite in suites
+                 for n in benchmark.suite_planners(suite, config.eval, names, quick)}
+        learned = bool(every & (set(planners.LEARNED) | set(benchmark.WPN_PLANNERS)))
         return cls(config=config.name,
                    eval_config=json.dumps(config.eval.to_dict(), sort_keys=True),
-                   planners=names, suites=tuple(suites), quick=bool(quick),
+                   planners=names, suites=suites, quick=bool(quick),
                    weights=str(Path(weights).resolve()) if learned and weights else None,
                    shard_size=size)
 
     def eval(self) -> ml_collections.ConfigDict:
         """The eval config (tuples come back as lists; nothing here minds)."""
         return _eval_config(self.eval_config)
+
+    def suite_planners(self, suite: str) -> tuple[str, ...]:
+        """The planners this run gives rows of on ``suite`` (benchmark.suite_planners)."""
+        return benchmark.suite_planners(suite, self.eval(), self.planners, self.quick)
+
+    def every_planner(self) -> tuple[str, ...]:
+        """The planners of every suite of the run, in order, once each."""
+        return tuple(dict.fromkeys(n for suite in self.suites
+                                   for n in self.suite_planners(suite)))
 
     def as_dict(self) -> dict:
         """The run as plain JSON data (the eval config nested, to name differing fields)."""
@@ -163,6 +180,8 @@ def clear_caches() -> None:
     _SET_NAMES.clear()
     _kernels.cache_clear()
     _planner.cache_clear()
+    _partial_plan_fn.cache_clear()
+    untrained.cache_clear()
 
 
 @functools.lru_cache(maxsize=4)
@@ -170,13 +189,46 @@ def _kernels(weights: str | None, run_planners: tuple[str, ...], bag: tuple[str,
     return benchmark.load_weights(run_planners, Path(weights) if weights else None, bag)
 
 
+def kernels(run: RunSpec) -> dict | None:
+    """The trained models of the run's learned planners (benchmark.load_weights), loaded
+    once per process."""
+    return _kernels(run.weights, run.every_planner(), tuple(run.eval().bag))
+
+
 @functools.lru_cache(maxsize=32)
 def _planner(name: str, run: RunSpec) -> planners.Planner:
-    config = run.eval()
-    kernels = None
-    if name in planners.LEARNED:
-        kernels = _kernels(run.weights, run.planners, tuple(config.bag))
-    return planners.get_planner(name, kernels, config)
+    return planners.get_planner(name, kernels(run) if name in planners.LEARNED else None,
+                                run.eval())
+
+
+@functools.lru_cache(maxsize=32)
+def _partial_plan_fn(name: str, run: RunSpec):
+    return benchmark.partial_plan_fn(name, kernels(run), run.eval())
+
+
+@functools.lru_cache(maxsize=256)
+def untrained(name: str, run: RunSpec, shape: tuple[int, int]) -> str | None:
+    """benchmark.untrained for the run's weights: why ``name`` has no rows on maps of
+    ``shape`` (None: it runs)."""
+    learned = name in planners.LEARNED or name in benchmark.WPN_PLANNERS
+    reason = benchmark.untrained(name, kernels(run) if learned else None, run.eval(), shape)
+    if reason is not None and name not in planners.OWN_WEIGHTS:
+        reason += f" (weights: {run.weights})"
+    return reason
+
+
+def missing(run: RunSpec) -> list[dict]:
+    """The (suite, set, planner) of the run that cannot run for want of trained weights,
+    with the reason: ``suite``, ``maps``, ``planner``, ``reason``."""
+    out = []
+    for suite in run.suites:
+        for query_set in suite_sets(suite, run.eval_config, run.quick).values():
+            for name in run.suite_planners(suite):
+                reason = untrained(name, run, query_set.grids.shape[-2:])
+                if reason is not None:
+                    out.append({"suite": suite, "maps": query_set.name, "planner": name,
+                                "reason": reason})
+    return out
 
 
 def plan_shards(run: RunSpec) -> list[ShardSpec]:
@@ -185,18 +237,22 @@ def plan_shards(run: RunSpec) -> list[ShardSpec]:
     specs = []
     for suite in run.suites:
         for query_set in suite_sets(suite, run.eval_config, run.quick).values():
-            names = list(run.planners)
+            shape = query_set.grids.shape[-2:]
+            names = [n for n in run.suite_planners(suite) if untrained(n, run, shape) is None]
             if query_set.optimal_length is None and "A*" not in names:
                 names.insert(0, "A*")
             n = query_set.num_queries
             # Equal chunks (at most shard_size): the least padding for one shape per set.
-            count = math.ceil(n / run.shard_size)
+            most = (min(run.shard_size, run.eval().partial_shard_size) if suite == "partial"
+                    else run.shard_size)
+            count = math.ceil(n / most)
             size = math.ceil(n / count)
             for name in names:
                 for start in range(0, n, size):
                     stop = min(n, start + size)
                     # Only the JAX planners compile per shape; padding a search is waste.
-                    padded = size if name in planners.LEARNED else stop - start
+                    jax_planner = name in planners.LEARNED or name in benchmark.WPN_PLANNERS
+                    padded = size if jax_planner else stop - start
                     specs.append(ShardSpec(run, suite, query_set.name, name, start, stop,
                                            padded))
     return specs
@@ -232,12 +288,20 @@ def compute_shard(spec: ShardSpec, fault_marker: str | None = None) -> dict:
     rows = np.arange(spec.start, spec.stop)
     rows = np.concatenate([rows, np.full(spec.padded - len(rows), spec.stop - 1)])
     grids = queries.grids if queries.grids.ndim == 2 else queries.grids[rows]
-    out = _planner(spec.planner, spec.run)(grids, queries.starts[rows], queries.goals[rows])
+    starts, goals = queries.starts[rows], queries.goals[rows]
+    if spec.suite == "partial" and spec.planner != "A*":  # A*: on the full map, the optimum
+        out = benchmark.plan_partial(_partial_plan_fn(spec.planner, spec.run), grids, starts,
+                                     goals, spec.run.eval())
+    else:
+        out = _planner(spec.planner, spec.run)(grids, starts, goals)
     n = spec.stop - spec.start
     result = {field: np.asarray(getattr(out, field))[:n].astype(kind).tolist()
               for field, kind in ARRAYS.items()}
     result["shard"] = spec.shard_id
     result["seconds"] = float(out.seconds) * n / spec.padded  # padding is not the set's
+    shape = (spec.suite == "partial", spec.planner, np.shape(grids), np.shape(starts))
+    result["warm"] = shape in _PLANNED_SHAPES
+    _PLANNED_SHAPES.add(shape)
     return result
 
 
@@ -311,11 +375,13 @@ def _differences(saved: dict, now: dict) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
-    """A finished run: its rows, and which shards were computed or loaded from a store."""
+    """A finished run: its rows, which shards were computed or loaded from a store, and
+    the planners left out for want of trained weights (:func:`missing`)."""
 
     rows: list[dict]
     computed: list[str]
     loaded: list[str]
+    missing: list[dict] = dataclasses.field(default_factory=list)
 
 
 def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
@@ -351,7 +417,8 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
         else:
             _run_on_client(client, todo, fault_marker, finished, bar)
     computed = [spec.shard_id for spec in todo]
-    return Evaluation(gather_rows(run, specs, results, figures_dir), computed, loaded)
+    return Evaluation(gather_rows(run, specs, results, figures_dir), computed, loaded,
+                      missing(run))
 
 
 def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callable,
@@ -380,28 +447,58 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
 
 def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
                 figures_dir: Path | None = None) -> list[dict]:
-    """One row per (suite, set, planner of the run) from the shards' per-query results;
-    the A* shards give the optimum of sets without one. Checks that every query of every
-    set was computed exactly once."""
+    """One row per (suite, set, planner of the suite that has its weights) from the
+    shards' per-query results; the A* shards give the optimum of sets without one. Checks
+    that every query of every set was computed exactly once. With ``figures_dir``, the
+    figures of every set (:func:`save_figures`)."""
     groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
     for spec in specs:
         groups.setdefault((spec.suite, spec.maps, spec.planner), []).append(spec)
     rows = []
     for suite in run.suites:
         for query_set in suite_sets(suite, run.eval_config, run.quick).values():
+            names = list(dict.fromkeys(s.planner for s in specs
+                                       if (s.suite, s.maps) == (suite, query_set.name)))
             outputs = {name: _concatenate(query_set, groups[(suite, query_set.name, name)],
-                                          results)
-                       for name in dict.fromkeys(s.planner for s in specs
-                                                 if (s.suite, s.maps) == (suite, query_set.name))}
+                                          results) for name in names}
             optimal = (query_set.optimal_length if query_set.optimal_length is not None
                        else outputs["A*"].length)
-            rows += [benchmark.summarise(query_set, name, outputs[name], optimal)
-                     for name in run.planners]
+            mine = [benchmark.summarise(query_set, name, outputs[name], optimal)
+                    for name in run.suite_planners(suite) if name in outputs]
+            rows += mine
             if figures_dir is not None:
-                figures_dir.mkdir(parents=True, exist_ok=True)
-                benchmark.save_query_figure(query_set, run.planners, optimal,
-                                            figures_dir / f"{suite}-{query_set.name}.png")
+                batches = {name: max(s.padded for s in groups[(suite, query_set.name, name)])
+                           for name in names}
+                save_figures(run, query_set, mine, optimal, Path(figures_dir), batches)
     return rows
+
+
+def save_figures(run: RunSpec, query_set: benchmark.QuerySet, rows: list[dict], optimal,
+                 figures_dir: Path, batches: dict[str, int]) -> None:
+    """``<suite>-<set>.png``: the first waypoint planner of the run that has weights
+    beside the search planners on the set's longest query (the paper's Figure 1; on
+    partial maps, that robot frame by frame, or A*+frontier's); ``pareto-<suite>-<set>.png``:
+    search % against path excess % of every planner (the Pareto view). ``batches``: each
+    planner's shard batch size (the figures' runs reuse those compiled programs)."""
+    figures_dir.mkdir(parents=True, exist_ok=True)
+    stem = f"{query_set.suite}-{query_set.name}"
+    names = [r["planner"] for r in rows]
+    waypoint = next((n for n in benchmark.WPN_PLANNERS if n in names), None)
+    config = run.eval()
+    if query_set.suite == "partial":
+        robot = waypoint or ("A*+frontier" if "A*+frontier" in names else None)
+        if robot is not None:
+            benchmark.save_partial_figure(query_set, robot, _partial_plan_fn(robot, run),
+                                          config, figures_dir / f"{stem}.png", batches[robot])
+    else:
+        drawn = (None if waypoint is None else
+                 (waypoint, *benchmark.wpn_kernel(waypoint, kernels(run), config),
+                  batches[waypoint]))
+        benchmark.save_query_figure(query_set, names, optimal, figures_dir / f"{stem}.png",
+                                    drawn)
+    benchmark.save_tradeoff_figure(rows, figures_dir / f"pareto-{stem}.png",
+                                   f"{query_set.suite} {query_set.name}: search against "
+                                   "path excess")
 
 
 def _concatenate(query_set, specs: list[ShardSpec], results: dict) -> planners.PlannerOutput:
@@ -420,7 +517,18 @@ def _concatenate(query_set, specs: list[ShardSpec], results: dict) -> planners.P
     arrays = {field: np.concatenate([np.asarray(p[field], kind) for p in parts])
               for field, kind in ARRAYS.items()}
     arrays["final_cell"] = arrays["final_cell"].reshape(-1, 2)
-    return planners.PlannerOutput(**arrays, seconds=sum(p["seconds"] for p in parts))
+    return planners.PlannerOutput(**arrays, seconds=_set_seconds(specs, parts))
+
+
+def _set_seconds(specs, parts) -> float:
+    """The set's planning time: its warm shards' time per query (``_PLANNED_SHAPES``)
+    times its queries when it has warm shards, else all its shards' time."""
+    warm = [(s, p) for s, p in zip(specs, parts, strict=True) if p.get("warm")]
+    if not warm:
+        return sum(p["seconds"] for p in parts)
+    queries = sum(s.stop - s.start for s in specs)
+    return sum(p["seconds"] for _, p in warm) * queries / sum(s.stop - s.start
+                                                              for s, _ in warm)
 
 
 @contextlib.contextmanager

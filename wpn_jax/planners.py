@@ -256,3 +256,42 @@ LEARNED["VIN"] = lambda k, o: vin_planner((k or {}).get("vin"),
 LEARNED["VIN64"] = lambda k, o: vin_planner(weights="vin64", steps_per_side=o.steps_per_side)
 # Learned planners that find their own weights (weights/vin<S>), not a config's kernels.
 OWN_WEIGHTS = ("VIN", "VIN64")
+
+
+# MPNet (Qureshi et al. 2019, adapted to grids; wpn_jax.models.mpnet, trained by
+# wpn_jax.mpnet_training).
+
+
+def mpnet_planner(weights: str = "mpnet64", *, loaded=None) -> Planner:
+    """MPNet with the exported weights ``weights/<weights>`` (loaded on the first call) or
+    ``loaded`` = (network, cae, config) of ``mpnet_training.load_mpnet``; its planning
+    options are the weights' config's ``eval.mpnet``. Searched cells: the distinct cells
+    collision-checked (expanded = generated). Timed: encoding and planning, not the
+    compilation or the loading."""
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+    from wpn_jax.models import mpnet
+    from wpn_jax.mpnet_training import load_mpnet
+
+    cache = {} if loaded is None else {"models": loaded}
+
+    def plan(grids, starts, goals) -> PlannerOutput:
+        grids, starts, goals = as_query_batch(grids, starts, goals)
+        rollout.check_cells("starts", starts, grids)
+        rollout.check_cells("goals", goals, grids)
+        if "models" not in cache:
+            if not (WEIGHTS_DIR / weights).is_dir():
+                raise ValueError(f"no MPNet weights {WEIGHTS_DIR / weights}; train them: "
+                                 "python train.py --config mpnet64 --export weights/mpnet64")
+            cache["models"] = load_mpnet(WEIGHTS_DIR / weights)
+        network, cae, config = cache["models"]
+        result = mpnet.plan_batch(network, cae, grids, starts, goals,
+                                  **config.eval.mpnet.to_dict())
+        return PlannerOutput(success=result.success, length=result.length,
+                             final_cell=result.final_cell, expanded=result.searched,
+                             generated=result.searched, seconds=result.seconds)
+
+    return plan
+
+
+LEARNED["MPNet"] = lambda k, o: mpnet_planner()
+OWN_WEIGHTS = (*OWN_WEIGHTS, "MPNet")  # finds weights/mpnet64 itself

@@ -32,7 +32,7 @@ from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.features import NUM_FEATURES
 from wpn_jax.models import create
 from wpn_jax.models.cae import CAE, to_cae_input
-from wpn_jax.models.lstm import LSTMKernel, map_inputs
+from wpn_jax.models.lstm import LSTMKernel, map_inputs, set_population_statistics
 
 MODEL_IDS = {"cae": 0, "view": 1, "map": 2}
 # The kernels' model selection: the epoch whose greedy rollouts solve the most validation
@@ -40,6 +40,8 @@ MODEL_IDS = {"cae": 0, "view": 1, "map": 2}
 # one epoch to the next: benchmarks/README.md).
 SELECT_BY = "val_rollout_success"
 LATENT_BATCH = 256
+# Beside exported weights: the figures of recompute_batch_stats.
+BATCH_STATS_RECORD = "batch_stats.json"
 
 
 def create_model(config, name: str):
@@ -223,10 +225,81 @@ class Interrupted(Exception):
     """Training stopped (Ctrl-C or ``train.stop_after_steps``) after saving a checkpoint."""
 
 
-def _ratio(sums) -> tuple[float, float | None]:
+def epoch_means(sums) -> tuple[float, float]:
+    """(loss, accuracy) of an epoch's sums (loss sum, correct, count), per counted item."""
     sums = np.asarray(sums, np.float64)
     count = max(sums[2], 1.0)
     return float(sums[0] / count), float(sums[1] / count)
+
+
+def run_epochs(config, phase: str, ckpt: ModelCheckpoints, logger, state, progress, *,
+               epochs: int, batches: Callable[[int], Iterable], train_step,
+               end_epoch: Callable, begin_epoch: Callable | None = None,
+               steps_per_epoch: int | None = None, meta: dict | None = None):
+    """The epoch loop of every model (CAE, kernels, VIN, MPNet), from ``progress``
+    ``(epoch, batch, step)`` of a restored checkpoint (zeros for a fresh run) to
+    ``epochs``. ``batches(epoch)`` must give the same batches every time for one epoch;
+    ``train_step(state, step, batch) -> state`` adds the batch's sums to ``state["sums"]``;
+    ``begin_epoch(state, epoch) -> state`` (e.g. the epoch's learning rate);
+    ``end_epoch(state, train_sums, epoch, step) -> record``, the validation figures of the
+    epoch just finished (``epoch`` counted from 1; its sums already reset in ``state``).
+    A checkpoint (``meta`` added to its metadata) every ``train.checkpoint_every_steps``,
+    at every epoch end and on Ctrl-C or ``train.stop_after_steps``, which then raise
+    :class:`Interrupted`. Returns the final state."""
+    t = config.train
+    epoch, batch_done, step = progress
+    logger.forget(phase, after_epoch=epoch)  # lines logged past the checkpoint
+    started = step
+
+    def save(finished=False):
+        ckpt.save(step, state, {"epoch": epoch, "batch": batch_done, "step": step,
+                                "done": finished, **(meta or {})})
+
+    try:
+        while epoch < epochs:
+            began = time.perf_counter()
+            if begin_epoch is not None:
+                state = begin_epoch(state, epoch)
+            bar = tqdm(total=steps_per_epoch, initial=batch_done, unit="batch",
+                       desc=f"{phase} epoch {epoch + 1}/{epochs}", disable=not t.progress,
+                       leave=False)
+            for i, batch in enumerate(batches(epoch)):
+                if i < batch_done:
+                    continue  # resumed mid-epoch: these were trained before
+                in_flight = state["sums"]
+                state = train_step(state, step, batch)
+                # One step in flight at most: JAX dispatches asynchronously, and an
+                # unbounded queue made the bar count dispatched steps and a checkpoint
+                # (or Ctrl-C) wait minutes for hundreds of queued ones.
+                in_flight.block_until_ready()
+                step, batch_done = step + 1, i + 1
+                bar.update()
+                if t.checkpoint_every_steps and step % t.checkpoint_every_steps == 0:
+                    save()
+                if t.stop_after_steps and step - started >= t.stop_after_steps:
+                    raise KeyboardInterrupt
+            bar.close()
+            train_sums = np.asarray(state["sums"], np.float64)
+            state = {**state, "sums": jnp.zeros_like(state["sums"])}
+            epoch, batch_done = epoch + 1, 0
+            record = end_epoch(state, train_sums, epoch, step)
+            logger.log({"model": phase, "epoch": epoch, "step": step, **record,
+                        "time_s": round(time.perf_counter() - began, 3)})
+            save(finished=epoch >= epochs)
+    except KeyboardInterrupt:
+        save()
+        raise Interrupted(f"{phase}: stopped at epoch {epoch + 1}, batch {batch_done} "
+                          f"(step {step}); checkpoint saved in {ckpt.directory}") from None
+    return state
+
+
+def restore_progress(ckpt: ModelCheckpoints, state) -> tuple[dict, tuple, dict]:
+    """(state, (epoch, batch, step), meta) of ``ckpt``'s last checkpoint; the state given
+    and zeros when there is none (meta then empty)."""
+    if ckpt.latest_step() is None:
+        return state, (0, 0, 0), {}
+    state, meta = ckpt.restore(state)
+    return state, (meta["epoch"], meta["batch"], meta["step"]), meta
 
 
 def train_model(config, name: str, workdir: Path, train_batches: Callable[[int], Iterable],
@@ -234,9 +307,9 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
                 phase: str | None = None, start=None, learning_rate: float | None = None,
                 val_metrics: Callable[[dict], dict] | None = None,
                 keep_best: float | None = None) -> dict:
-    """Train model ``name`` for ``epochs`` epochs, resuming from its last checkpoint.
+    """Train model ``name`` for ``epochs`` epochs (:func:`run_epochs`), resuming from its
+    last checkpoint.
 
-    ``train_batches(epoch)`` must give the same batches every time for one epoch.
     ``phase`` names the checkpoints and log lines (default ``name``; a DAgger round of the
     view kernel is ``view-dagger1``); ``start`` is a state to begin from (its parameters
     and statistics, a fresh optimizer) instead of a fresh model; ``learning_rate`` the
@@ -255,74 +328,40 @@ def train_model(config, name: str, workdir: Path, train_batches: Callable[[int],
         best = max(keep_best, saved_best["score"]) if saved_best else keep_best
     state = fns.init() if start is None else init_state_like(
         config, name, start["params"], start["batch_stats"])
-    epoch, batch_done, step, done = 0, 0, 0, False
-    try:
-        if ckpt.latest_step() is not None:
-            state, meta = ckpt.restore(state)
-            epoch, batch_done, step, done = (meta["epoch"], meta["batch"], meta["step"],
-                                             meta["done"])
-        if epoch >= epochs:
-            if not done:  # the epochs were lowered (an ignored field) below the saved run's
-                ckpt.save(step, state, {"epoch": epoch, "batch": 0, "step": step,
-                                        "done": True})
+
+    def begin_epoch(state, epoch):
+        if name == "cae":
             return state
-        logger.forget(phase, after_epoch=epoch)  # lines logged past the checkpoint
-        every, stop_after = config.train.checkpoint_every_steps, config.train.stop_after_steps
-        started = step
+        return with_learning_rate(state, kernel_learning_rate(config, epoch, epochs,
+                                                              learning_rate))
 
-        def save(finished=False):
-            ckpt.save(step, state, {"epoch": epoch, "batch": batch_done, "step": step,
-                                    "done": finished})
+    def end_epoch(state, train_sums, epoch, step):
+        nonlocal best
+        train_loss, train_acc = epoch_means(train_sums)
+        val = sum((fns.eval_sums(state, *b) for b in val_batches()),
+                  jnp.zeros(3, jnp.float32))
+        val_loss, val_acc = epoch_means(val)
+        extra = {} if val_metrics is None else val_metrics(state)
+        score = extra.get(SELECT_BY)
+        if best is not None and score is not None and score >= best:
+            best = score  # ties go to the later, longer-trained epoch
+            _save_best(workdir, phase, step, state, {
+                "epoch": epoch, "batch": 0, "step": step, "done": True, "score": score})
+        return {"train_loss": train_loss,
+                "train_accuracy": None if name == "cae" else train_acc,
+                "val_loss": val_loss, "val_accuracy": None if name == "cae" else val_acc,
+                **extra}
 
-        try:
-            while epoch < epochs:
-                began = time.perf_counter()
-                if name != "cae":
-                    state = with_learning_rate(state, kernel_learning_rate(
-                        config, epoch, epochs, learning_rate))
-                bar = tqdm(desc=f"{phase} epoch {epoch + 1}/{epochs}", unit="batch",
-                           disable=not config.train.progress, leave=False)
-                for i, batch in enumerate(train_batches(epoch)):
-                    if i < batch_done:
-                        continue  # resumed mid-epoch: these were trained before
-                    in_flight = state["sums"]
-                    state = fns.train_step(state, *batch)
-                    # One step in flight at most: JAX dispatches asynchronously, and an
-                    # unbounded queue made the bar count dispatched steps and a checkpoint
-                    # (or Ctrl-C) wait minutes for hundreds of queued ones.
-                    in_flight.block_until_ready()
-                    step, batch_done = step + 1, i + 1
-                    bar.update()
-                    if every and step % every == 0:
-                        save()
-                    if stop_after and step - started >= stop_after:
-                        raise KeyboardInterrupt
-                bar.close()
-                train_loss, train_acc = _ratio(state["sums"])
-                val = sum((fns.eval_sums(state, *b) for b in val_batches()),
-                          jnp.zeros(3, jnp.float32))
-                val_loss, val_acc = _ratio(val)
-                epoch, batch_done = epoch + 1, 0
-                state = {**state, "sums": jnp.zeros(3, jnp.float32)}
-                extra = {} if val_metrics is None else val_metrics(state)
-                logger.log({"model": phase, "epoch": epoch, "step": step,
-                            "train_loss": train_loss,
-                            "train_accuracy": None if name == "cae" else train_acc,
-                            "val_loss": val_loss,
-                            "val_accuracy": None if name == "cae" else val_acc,
-                            **extra, "time_s": round(time.perf_counter() - began, 3)})
-                score = extra.get(SELECT_BY)
-                if best is not None and score is not None and score >= best:
-                    best = score  # ties go to the later, longer-trained epoch
-                    _save_best(workdir, phase, step, state, {
-                        "epoch": epoch, "batch": 0, "step": step, "done": True,
-                        "score": score})
-                save(finished=epoch >= epochs)
-        except KeyboardInterrupt:
-            save()
-            raise Interrupted(f"{phase}: stopped at epoch {epoch + 1}, batch {batch_done} "
-                              f"(step {step}); checkpoint saved in {ckpt.directory}") from None
-        return state
+    try:
+        state, progress, meta = restore_progress(ckpt, state)
+        if progress[0] >= epochs:
+            if not meta["done"]:  # the epochs were lowered (an ignored field) below the run's
+                ckpt.save(progress[2], state, {**meta, "batch": 0, "done": True})
+            return state
+        return run_epochs(config, phase, ckpt, logger, state, progress, epochs=epochs,
+                          batches=train_batches,
+                          train_step=lambda s, _, batch: fns.train_step(s, *batch),
+                          begin_epoch=begin_epoch, end_epoch=end_epoch)
     finally:
         ckpt.close()
 
@@ -487,11 +526,8 @@ def train_kernel(config, name: str, workdir: Path, dataset, logger, cae=None,
     def val_metrics(state) -> dict:
         if not select:
             return {}
-        # The evaluation's own planner, so the figure is what eval.py would measure.
-        plan = planners.kernel_planner(to_model(fns, state), cae,
-                                       steps_per_side=config.eval.steps_per_side)
-        solved = plan(grids[val_index], val_starts, val_goals).success.mean()
-        return {SELECT_BY: round(float(solved), 4)}
+        return {SELECT_BY: rollout_success(config, to_model(fns, state), cae, grids,
+                                           (val_index, val_starts, val_goals))}
 
     def val_batches():
         return sequence_batches(dataset, t.batch_size, "val", latents=latents)
@@ -554,6 +590,74 @@ def train_kernel(config, name: str, workdir: Path, dataset, logger, cae=None,
         if state is not None:
             state = handed_on(r, state)
     return state
+
+
+def rollout_success(config, model, cae, grids, queries) -> float:
+    """Share of ``queries`` (map index, starts, goals) solved by one greedy rollout of the
+    kernel ``model`` (with ``cae``: a map kernel): the evaluation's own planner, so the
+    figure is what eval.py would measure."""
+    map_index, starts, goals = queries
+    plan = planners.kernel_planner(model, cae, steps_per_side=config.eval.steps_per_side)
+    return round(float(plan(grids[map_index], starts, goals).success.mean()), 4)
+
+
+def recompute_batch_stats(config, weights, dataset, models=("view", "map"),
+                          num_batches: int = 300) -> dict:
+    """Exported kernels ``weights`` of ``config`` (a weights/<config> folder) with their
+    BatchNorm statistics measured over ``num_batches`` training batches of ``dataset``
+    (:func:`wpn_jax.models.lstm.set_population_statistics`), kept for a kernel only when
+    they raise its validation rollout success (``config.train.val_rollout_queries``
+    queries); the figures go to ``batch_stats.json``, and where any are kept the weights
+    are rewritten whole (checkpoint.write_export). Returns {model: {"before", "after",
+    "kept", ...}}."""
+    from wpn_jax import checkpoint
+
+    weights = Path(weights)
+    kernels, saved = checkpoint.load_kernels(weights)
+    differ = [d for d in checkpoint.config_differences(saved.to_dict(), config.to_dict())
+              if d.startswith(("data.", "train."))]
+    if differ:
+        raise checkpoint.CheckpointError(f"{weights} holds weights of another config; "
+                                         f"differing fields: {'; '.join(differ)}")
+    missing = [m for m in models if m not in kernels]
+    if missing:
+        raise checkpoint.CheckpointError(f"{weights}: no {', '.join(missing)} model to "
+                                         f"recompute (it holds {', '.join(kernels)})")
+    grids = dataset.maps("all")
+    queries = [q[:config.train.val_rollout_queries] for q in dataset.queries("val")]
+    key = jax.random.key(config.seed)  # the same batches every time
+    report = {}
+    for name in models:
+        cae = kernels["cae"] if name == "map" else None
+        latents = None if cae is None else compute_latents(cae, grids)
+
+        def batches(latents=latents):
+            for i, (feats, _, mask, lat) in enumerate(sequence_batches(
+                    dataset, config.train.batch_size, "train", key, latents)):
+                if i == num_batches:
+                    return
+                yield (feats if lat is None else map_inputs(feats, lat)), mask
+
+        model = kernels[name]
+        before = rollout_success(config, model, cae, grids, queries)
+        saved = jax.tree.map(jnp.copy, nnx.state(model, nnx.BatchStat))  # not references
+        set_population_statistics(model, batches)
+        after = rollout_success(config, model, cae, grids, queries)
+        if after <= before:
+            nnx.update(model, saved)
+        report[name] = {"before": before, "after": after, "kept": after > before,
+                        "batches": num_batches, "val_queries": len(queries[0])}
+    record = weights / BATCH_STATS_RECORD
+    history = json.loads(record.read_text()) if record.exists() else {}
+    write_text_atomic(record, json.dumps({**history, **report}, indent=1) + "\n")
+    if any(r["kept"] for r in report.values()):
+        trees = {}
+        for name, model in kernels.items():
+            _, params, stats = nnx.split(model, nnx.Param, nnx.BatchStat)
+            trees[name] = {"params": params, "batch_stats": stats}
+        checkpoint.write_export(weights, weights, trees,
+                                (*checkpoint.RUN_RECORDS, BATCH_STATS_RECORD))
+    return report
 
 
 def _recovery(config, dataset, fns, state, grids, queries, phase, cae) -> dagger.Sequences:

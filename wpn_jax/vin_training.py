@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -28,21 +27,19 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 from flax import nnx
-from tqdm import tqdm
 
 from wpn_jax.checkpoint import (
-    CONFIG_FILE,
-    WEIGHTS_DIR,
     CheckpointError,
     ModelCheckpoints,
     is_run_dir,
     load_config,
     save_or_check_config,
+    single_model_config,
     write_export,
 )
 from wpn_jax.models import create
 from wpn_jax.models.vin import VIN
-from wpn_jax.training import Interrupted, Logger
+from wpn_jax.training import Logger, epoch_means, restore_progress, run_epochs
 
 NAME = "vin"
 MODEL_ID = 3  # after training.MODEL_IDS' cae 0, view 1, map 2: its own key stream
@@ -132,6 +129,27 @@ def demo_batches(demos: Demos, batch_size: int, key=None) -> Iterable[tuple]:
 # ----------------------------------------------------------------------------- steps
 
 
+def warm_start_params(config, params):
+    """``params``, or those of the VIN named by ``train.init_from`` (exported weights,
+    ``vin8`` for ``weights/vin8``, or a training run) when set. A VIN's parameters do
+    not depend on the map size or K, so a smaller map's VIN can start a larger one; l_h
+    and l_q must match."""
+    source = config.train.get("init_from", "")
+    if not source:
+        return params
+    model, source_config = load_vin(source)
+    _, loaded = nnx.split(model, nnx.Param)
+    want = jax.tree.map(lambda x: (x.shape, x.dtype), params)
+    got = jax.tree.map(lambda x: (x.shape, x.dtype), loaded)
+    if jax.tree.structure(want) != jax.tree.structure(got) or jax.tree.leaves(
+            want) != jax.tree.leaves(got):
+        raise CheckpointError(
+            f"train.init_from={source!r}: its VIN (l_h {source_config.vin.hidden}, l_q "
+            f"{source_config.vin.q_channels}) does not fit this config's (l_h "
+            f"{config.vin.hidden}, l_q {config.vin.q_channels})")
+    return jax.tree.map(jnp.asarray, loaded)
+
+
 def optimizer(config, steps_per_epoch: int) -> optax.GradientTransformation:
     """RMSprop (``train.optimizer``: ``rmsprop``, the paper's, or ``adam``) with the rate
     constant or cosine-decayed to 0 over all the epochs' steps, gradients clipped to
@@ -188,7 +206,10 @@ def _make_train(config, steps_per_epoch: int) -> VINTrainFns:
     tx = optimizer(config, steps_per_epoch)
 
     def sums_of(params, grids, goals, cells, actions, mask):
-        logits = nnx.merge(graphdef, params)(grids, goals, cells,
+        # The folded reward conv is the same function of the same parameters (h and r are
+        # linear), so the same gradients, without the 150-channel conv: 16x16, K = 20,
+        # batch 32: 317 ms a step against 530 ms unfolded (lax convs; 60 ms fused_loop).
+        logits = nnx.merge(graphdef, params)(grids, goals, cells, folded=True,
                                                fused=bool(config.train.fused_loop))
         m = mask.astype(jnp.float32)
         ce = optax.softmax_cross_entropy_with_integer_labels(logits, actions)
@@ -210,18 +231,15 @@ def _make_train(config, steps_per_epoch: int) -> VINTrainFns:
     def eval_sums(state, *batch):
         return sums_of(state["params"], *batch)
 
+    start = warm_start_params(config, params)
+
     def init():
-        return {"params": params, "opt": tx.init(params), "sums": jnp.zeros(3, jnp.float32)}
+        return {"params": start, "opt": tx.init(start), "sums": jnp.zeros(3, jnp.float32)}
 
     return VINTrainFns(graphdef, init, train_step, eval_sums)
 
 
 # ----------------------------------------------------------------------------- loop
-
-
-def _ratio(sums) -> tuple[float, float]:
-    sums = np.asarray(sums, np.float64)
-    return float(sums[0] / max(sums[2], 1.0)), float(sums[1] / max(sums[2], 1.0))
 
 
 def run(config, workdir, dataset) -> dict:
@@ -239,59 +257,25 @@ def run(config, workdir, dataset) -> dict:
     steps_per_epoch = len(train) // t.batch_size
     fns = make_train(config, steps_per_epoch)
     logger, ckpt = Logger(workdir), ModelCheckpoints(workdir, NAME)
-    state = fns.init()
-    epoch, batch_done, step = 0, 0, 0
+    key = jax.random.fold_in(jax.random.key(config.seed), MODEL_ID)
+
+    def end_epoch(state, train_sums, epoch, step):
+        train_loss, train_acc = epoch_means(train_sums)
+        val_loss, val_acc = epoch_means(sum((fns.eval_sums(state, *b)
+                                        for b in demo_batches(val, t.batch_size)),
+                                       jnp.zeros(3, jnp.float32)))
+        return {"train_loss": train_loss, "train_accuracy": train_acc,
+                "val_loss": val_loss, "val_accuracy": val_acc}
+
     try:
-        if ckpt.latest_step() is not None:
-            state, meta = ckpt.restore(state)
-            epoch, batch_done, step = meta["epoch"], meta["batch"], meta["step"]
-        if epoch >= t.vin_epochs:
+        state, progress, _ = restore_progress(ckpt, fns.init())
+        if progress[0] >= t.vin_epochs:
             return state
-        logger.forget(NAME, after_epoch=epoch)
-        started = step
-
-        def save(finished=False):
-            ckpt.save(step, state, {"epoch": epoch, "batch": batch_done, "step": step,
-                                    "done": finished})
-
-        try:
-            while epoch < t.vin_epochs:
-                began = time.perf_counter()
-                key = jax.random.fold_in(jax.random.fold_in(jax.random.key(config.seed),
-                                                            MODEL_ID), epoch)
-                bar = tqdm(total=steps_per_epoch, initial=batch_done, unit="batch",
-                           desc=f"vin epoch {epoch + 1}/{t.vin_epochs}",
-                           disable=not t.progress, leave=False)
-                for i, batch in enumerate(demo_batches(train, t.batch_size, key)):
-                    if i < batch_done:
-                        continue  # resumed mid-epoch: trained before the checkpoint
-                    in_flight = state["sums"]
-                    state = fns.train_step(state, *batch)
-                    in_flight.block_until_ready()  # one step in flight (as training.py)
-                    step, batch_done = step + 1, i + 1
-                    bar.update()
-                    if t.checkpoint_every_steps and step % t.checkpoint_every_steps == 0:
-                        save()
-                    if t.stop_after_steps and step - started >= t.stop_after_steps:
-                        raise KeyboardInterrupt
-                bar.close()
-                train_loss, train_acc = _ratio(state["sums"])
-                val_sums = sum((fns.eval_sums(state, *b)
-                                for b in demo_batches(val, t.batch_size)),
-                               jnp.zeros(3, jnp.float32))
-                val_loss, val_acc = _ratio(val_sums)
-                epoch, batch_done = epoch + 1, 0
-                state = {**state, "sums": jnp.zeros(3, jnp.float32)}
-                logger.log({"model": NAME, "epoch": epoch, "step": step,
-                            "train_loss": train_loss, "train_accuracy": train_acc,
-                            "val_loss": val_loss, "val_accuracy": val_acc,
-                            "time_s": round(time.perf_counter() - began, 3)})
-                save(finished=epoch >= t.vin_epochs)
-        except KeyboardInterrupt:
-            save()
-            raise Interrupted(f"{NAME}: stopped at epoch {epoch + 1}, batch {batch_done} "
-                              f"(step {step}); checkpoint saved in {ckpt.directory}") from None
-        return state
+        return run_epochs(
+            config, NAME, ckpt, logger, state, progress, epochs=t.vin_epochs,
+            batches=lambda e: demo_batches(train, t.batch_size, jax.random.fold_in(key, e)),
+            train_step=lambda s, _, batch: fns.train_step(s, *batch), end_epoch=end_epoch,
+            steps_per_epoch=steps_per_epoch)
     finally:
         ckpt.close()
         logger.close()
@@ -324,16 +308,8 @@ def _restore_run(workdir: Path, config):
 def load_vin(path) -> tuple[VIN, object]:
     """(trained VIN, its config) from a training workdir or exported weights
     (``weights/vin8`` ...; a bare name is looked up in ``weights/``)."""
-    path = Path(path)
-    if not path.exists() and len(path.parts) == 1:
-        path = WEIGHTS_DIR / path
-    if not (path / CONFIG_FILE).exists():
-        raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a VIN training run or "
-                              "exported VIN weights (python train.py --config vin8 "
-                              "--export weights/vin8 makes them)")
-    config = load_config(path)
-    if not is_vin_config(config):
-        raise CheckpointError(f"{path}: config {config.get('name')!r} is not a VIN config")
+    path, config = single_model_config(path, "VIN", is_vin_config, "python train.py "
+                                       "--config vin8 --export weights/vin8")
     if is_run_dir(path):
         restored = _restore_run(path, config)
         if restored is None:

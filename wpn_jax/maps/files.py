@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import io
+import math
 import os
+from tokenize import TokenError
 
 import numpy as np
+import numpy.lib.format as npy_format
 
 from wpn_jax.errors import MapFormatError
 from wpn_jax.maps import houseexpo, images, movingai, ros
@@ -14,23 +17,49 @@ from wpn_jax.maps.mapfile import Cell, MapFile, check_grid, fully_known, read_by
 
 def parse_npy(data: bytes, path: str | os.PathLike = "<bytes>") -> MapFile:
     """A ``.npy`` holding a 2-D bool array or 0/1 numbers."""
+    shape, fortran_order, dtype, offset = _npy_header(data, path)
+    need = math.prod(shape) * dtype.itemsize  # Python ints: a huge shape cannot overflow
+    if len(data) - offset < need:
+        raise MapFormatError(path, f"not a readable .npy array: truncated, its header "
+                             f"({dtype.str} {shape}) needs {need} bytes of data, found "
+                             f"{len(data) - offset}")
+    if len(shape) != 2 or 0 in shape:
+        raise MapFormatError(path, f"expected a non-empty 2-D array, got shape {shape}",
+                             field="shape")
+    if dtype.kind not in "biuf":
+        raise MapFormatError(path, f"expected bool or 0/1 numbers, got dtype {dtype}",
+                             field="dtype")
+    # The body is read only now, its size known to fit: np.load would first allocate
+    # whatever the header claims.
+    array = np.frombuffer(data, dtype, math.prod(shape), offset).reshape(
+        shape, order="F" if fortran_order else "C")
+    if array.dtype == bool:  # by its bytes: a stray byte 2 is still an obstacle
+        return fully_known(array.view(np.uint8) != 0)
+    bad = ~np.isin(array, (0, 1))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise MapFormatError(path, f"value {array[row, col]} at ({row}, {col}) is not 0 "
+                             f"or 1", field="values")
+    return fully_known(array != 0)
+
+
+def _npy_header(data: bytes, path) -> tuple[tuple[int, ...], bool, np.dtype, int]:
+    """(shape, fortran_order, dtype, body offset) from a .npy header of version 1 or 2
+    (version 3 exists for non-Latin-1 field names, which no map has)."""
+    stream = io.BytesIO(data)
+    readers = {(1, 0): npy_format.read_array_header_1_0,
+               (2, 0): npy_format.read_array_header_2_0}
     try:
-        array = np.load(io.BytesIO(data), allow_pickle=False)
-    except (ValueError, EOFError, OSError) as e:
+        version = npy_format.read_magic(stream)
+        if version not in readers:
+            raise ValueError(f"unsupported .npy version {version}")
+        shape, fortran_order, dtype = readers[version](stream)
+    except (ValueError, EOFError, RecursionError) as e:
         raise MapFormatError(path, f"not a readable .npy array: {e}") from None
-    if not isinstance(array, np.ndarray) or array.ndim != 2 or array.size == 0:
-        raise MapFormatError(path, f"expected a non-empty 2-D array, got shape "
-                             f"{getattr(array, 'shape', None)}", field="shape")
-    if array.dtype != bool:
-        if array.dtype.kind not in "iuf":
-            raise MapFormatError(path, f"expected bool or 0/1 numbers, got dtype "
-                                 f"{array.dtype}", field="dtype")
-        bad = ~np.isin(array, (0, 1))
-        if bad.any():
-            row, col = np.argwhere(bad)[0]
-            raise MapFormatError(path, f"value {array[row, col]} at ({row}, {col}) is not 0 "
-                                 f"or 1", field="values")
-    return fully_known(array.astype(bool))
+    except TokenError:  # numpy's parser of broken headers lets this through (numpy 2.4)
+        raise MapFormatError(path, "not a readable .npy array: its header is not a "
+                             "complete Python dict") from None
+    return shape, fortran_order, dtype, stream.tell()
 
 
 def read_npy(path: str | os.PathLike) -> MapFile:

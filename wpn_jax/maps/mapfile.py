@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 
 import numpy as np
@@ -88,8 +89,13 @@ def _is_number(x) -> bool:
 
 
 def is_finite_number(x) -> bool:
-    """A real number (not a bool), finite."""
-    return _is_number(x) and bool(np.isfinite(x))
+    """A real number (not a bool), finite as a float (an int beyond float range is not)."""
+    if not _is_number(x):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # a huge Python int, such as a JSON integer of 400 digits
+        return False
 
 
 def read_bytes(path: str | os.PathLike) -> bytes:

@@ -1,13 +1,15 @@
-"""Learned models: the convolutional auto-encoder (:mod:`.cae`) and the LSTM view / map
-kernels (:mod:`.lstm`), in Flax NNX."""
+"""Learned models: the convolutional auto-encoder (:mod:`.cae`), the LSTM view / map
+kernels (:mod:`.lstm`) and MPNet's planning network (:mod:`.mpnet`), in Flax NNX."""
 
 import jax
 from flax import nnx
 
 from wpn_jax.models.cae import CAE, encode, to_cae_input
 from wpn_jax.models.lstm import LSTMKernel, kernel_policy, map_inputs
+from wpn_jax.models.mpnet import PlanningMLP
 
-__all__ = ["CAE", "create", "LSTMKernel", "encode", "kernel_policy", "map_inputs", "to_cae_input"]
+__all__ = ["CAE", "create", "LSTMKernel", "encode", "kernel_policy", "map_inputs",
+           "PlanningMLP", "to_cae_input"]
 
 
 def create(cls, *args, key=0, **kwargs):

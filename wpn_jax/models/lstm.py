@@ -10,9 +10,11 @@ real steps only (padding masked out of the statistics). For rollouts
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Iterable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import nnx
 
 from wpn_jax.actions import NUM_ACTIONS
@@ -65,6 +67,37 @@ class LSTMKernel(nnx.Module):
         x = self.norm_in(x, use_running_average=True)
         carry, h = self.step(carry, x)
         return carry, self.head(self.norm_out(h, use_running_average=True))
+
+
+def set_population_statistics(model: LSTMKernel,
+                              batches: Callable[[], Iterable[tuple]]) -> LSTMKernel:
+    """Set ``model``'s BatchNorm statistics (in place) to the mean and variance over every
+    real step of ``batches()``, each ``(x (B, T, in_features), mask (B, T))`` ("precise
+    BN", Wu & Johnson 2021). The running averages of training (momentum 0.9) hold the last
+    ~10 batches only. ``norm_out``'s are measured with ``norm_in``'s new ones in place,
+    as the model is then used. Returns ``model``."""
+
+    @jax.jit
+    def layer_inputs(state, x):
+        m = nnx.merge(graphdef, state)
+        x_norm = m._norm(m.norm_in, x, None, False)
+        _, hs = jax.lax.scan(m.step, m.initial_carry(x.shape[0]), jnp.swapaxes(x_norm, 0, 1))
+        return x, jnp.swapaxes(hs, 0, 1)
+
+    graphdef = nnx.graphdef(model)
+    for layer, norm in enumerate((model.norm_in, model.norm_out)):
+        total, total_sq, count = 0.0, 0.0, 0
+        for x, mask in batches():
+            values = layer_inputs(nnx.state(model), x)[layer]
+            real = np.asarray(values, np.float64)[np.asarray(mask) > 0]
+            total, total_sq = total + real.sum(0), total_sq + (real ** 2).sum(0)
+            count += len(real)
+        if count == 0:
+            raise ValueError("no real steps in the batches to measure statistics on")
+        mean = total / count
+        norm.mean[...] = jnp.asarray(mean, jnp.float32)
+        norm.var[...] = jnp.asarray(np.maximum(total_sq / count - mean ** 2, 0.0), jnp.float32)
+    return model
 
 
 def map_inputs(features, latents):
