@@ -31,7 +31,7 @@ from _vin import vin_config
 
 def get_config() -> ml_collections.ConfigDict:
     c = vin_config("vin28", 28, {"uniform": 3000, "house": 3000}, iterations=36,
-                      fused_loop=True)
+                   fused_loop=True)
     c.train.init_from = "vin16"  # weights/vin16
     c.train.learning_rate = 0.001  # fine-tuning: 0.005 is for a fresh start
     c.train.vin_epochs = 3
