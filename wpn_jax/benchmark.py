@@ -25,9 +25,6 @@ DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 SUITES = ("generalized", "houseexpo", "realworld", "large", "partial", "ablation")
 # The waypoint planners: they also plan on partial maps (on the belief, wpn_jax.partial).
 WPN_PLANNERS = ("WPN", "WPN-view", "WPN-map")
-# Learned planners that load their own weights on their first call, and where from
-# (planners.vin_planner's, planners.mpnet_planner's defaults).
-OWN_WEIGHTS_DIRS = {"VIN64": "vin64", "MPNet": "mpnet64"}
 # The partial suite's maps: a key stream of their own (fold_in of the seed), apart from
 # the generalized sets' (100 * size index + kind).
 PARTIAL_STREAM = 7001
@@ -235,28 +232,11 @@ def suite_planners(suite: str, config, names, quick: bool = False) -> tuple[str,
     return tuple(dict.fromkeys(("A*", *chosen)))
 
 
-def wpn_kernel(name: str, kernels: dict, options):
-    """The global kernel and max_it of the waypoint planner ``name``, as
-    ``planners.LEARNED`` builds them (WPN: the bag, ``wpn_max_it``; WPN-view / WPN-map: one
-    kernel, ``wpn_kernel_max_it``)."""
-    from wpn_jax import wpn
-
-    if name == "WPN":
-        return planners.bag_kernel(kernels), options.wpn_max_it
-    needs = {"WPN-view": ("view",), "WPN-map": ("map", "cae")}[name]
-    missing = [m for m in needs if m not in kernels]
-    if missing:
-        raise ValueError(f"the trained weights given have no {' or '.join(missing)} model")
-    kernel = (wpn.view_kernel(kernels["view"]) if name == "WPN-view"
-              else wpn.map_kernel(kernels["map"], kernels["cae"]))
-    return kernel, options.wpn_kernel_max_it
-
-
 def partial_plan_fn(name: str, kernels: dict | None, options):
     """The ``wpn_jax.partial`` plan_fn of partial-map planner ``name``."""
     if name in partial.PLANNERS:
         return partial.PLANNERS[name]
-    kernel, max_it = wpn_kernel(name, kernels or {}, options)
+    kernel, max_it = planners.waypoint_kernel(name, kernels or {}, options)
     return partial.make_wpn_plan_fn(kernel, max_it=max_it)
 
 
@@ -287,14 +267,12 @@ def untrained(name: str, kernels: dict | None, options, shape) -> str | None:
     from wpn_jax.checkpoint import WEIGHTS_DIR
 
     kernels = kernels or {}
-    if name == "VIN" and "vin" not in kernels:
-        # planners.vin_planner's rule: weights/vin<S> for S x S maps.
-        h, w = shape
-        vin = WEIGHTS_DIR / f"vin{h}"
-        return None if h == w and vin.is_dir() else f"no {vin}"
-    if name in OWN_WEIGHTS_DIRS:  # they look for their weights when they first plan
-        found = WEIGHTS_DIR / OWN_WEIGHTS_DIRS[name]
-        return None if found.is_dir() else f"no {found}"
+    if name in planners.OWN_WEIGHTS and not (name == "VIN" and "vin" in kernels):
+        # They look for their weights when they first plan.
+        own = planners.own_weights_name(name, shape)
+        if own is None:
+            return f"no weights for {shape[0]}x{shape[1]} maps"
+        return None if (WEIGHTS_DIR / own).is_dir() else f"no {WEIGHTS_DIR / own}"
     if name in ("WPN", "bagging"):
         missing = [str(WEIGHTS_DIR / b) for b in options.bag if not (WEIGHTS_DIR / b).is_dir()]
         if missing:

@@ -492,7 +492,7 @@ def save_figures(run: RunSpec, query_set: benchmark.QuerySet, rows: list[dict], 
                                           config, figures_dir / f"{stem}.png", batches[robot])
     else:
         drawn = (None if waypoint is None else
-                 (waypoint, *benchmark.wpn_kernel(waypoint, kernels(run), config),
+                 (waypoint, *planners.waypoint_kernel(waypoint, kernels(run), config),
                   batches[waypoint]))
         benchmark.save_query_figure(query_set, names, optimal, figures_dir / f"{stem}.png",
                                     drawn)

@@ -158,10 +158,19 @@ def bag_kernel(kernels):
                     for k in (_view(models), *([_map(models)] if "map" in models else []))])
 
 
-def _wpn(global_kernel, max_it):
+def waypoint_kernel(name: str, kernels: dict, options):
+    """(global kernel, max_it) of the waypoint planner ``name``: WPN the bag with
+    ``wpn_max_it``; WPN-view / WPN-map one kernel with ``wpn_kernel_max_it`` (also what
+    the partial-map robots plan with)."""
+    if name == "WPN":
+        return bag_kernel(kernels), options.wpn_max_it
+    return {"WPN-view": _view, "WPN-map": _map}[name](kernels), options.wpn_kernel_max_it
+
+
+def _wpn(name, kernels, options):
     from wpn_jax import wpn
 
-    return wpn.make_planner(global_kernel, max_it)
+    return wpn.make_planner(*waypoint_kernel(name, kernels, options))
 
 
 def _bagging(global_kernel, steps_per_side):
@@ -178,9 +187,9 @@ LEARNED: dict[str, Callable[[dict, object], Planner]] = {
     "map": lambda k, o: kernel_planner(*_needs(k, "map", "cae"),
                                        steps_per_side=o.steps_per_side),
     "bagging": lambda k, o: _bagging(bag_kernel(k), o.steps_per_side),
-    "WPN": lambda k, o: _wpn(bag_kernel(k), o.wpn_max_it),
-    "WPN-view": lambda k, o: _wpn(_view(k), o.wpn_kernel_max_it),
-    "WPN-map": lambda k, o: _wpn(_map(k), o.wpn_kernel_max_it),
+    "WPN": functools.partial(_wpn, "WPN"),
+    "WPN-view": functools.partial(_wpn, "WPN-view"),
+    "WPN-map": functools.partial(_wpn, "WPN-map"),
 }
 
 
@@ -208,6 +217,12 @@ def default_options():
 # VIN (Tamar et al. 2016; wpn_jax.models.vin, trained by wpn_jax.vin_training).
 
 
+def per_size_vin_weights(h: int, w: int) -> str | None:
+    """The per-size VIN's weights for H x W maps: ``weights/vin<S>`` for S x S maps (the
+    paper's), none for other maps."""
+    return f"vin{h}" if h == w else None
+
+
 def vin_planner(model=None, *, weights: str | None = None,
                 steps_per_side: float = 2.0) -> Planner:
     """The VIN rolled out greedily once (a blocked move stays; the stuck rule; at most
@@ -226,7 +241,7 @@ def vin_planner(model=None, *, weights: str | None = None,
     def model_for(h: int, w: int):
         if model is not None:
             return model
-        name = weights or (f"vin{h}" if h == w else None)
+        name = weights or per_size_vin_weights(h, w)
         if name is None or not (WEIGHTS_DIR / name).is_dir():
             raise ValueError(f"no VIN weights for {h}x{w} maps ({WEIGHTS_DIR / str(name)}); "
                              "train them: python train.py --config vin<S> --export "
@@ -253,9 +268,11 @@ def vin_planner(model=None, *, weights: str | None = None,
 
 LEARNED["VIN"] = lambda k, o: vin_planner((k or {}).get("vin"),
                                           steps_per_side=o.steps_per_side)
-LEARNED["VIN64"] = lambda k, o: vin_planner(weights="vin64", steps_per_side=o.steps_per_side)
-# Learned planners that find their own weights (weights/vin<S>), not a config's kernels.
-OWN_WEIGHTS = ("VIN", "VIN64")
+# Learned planners that find their own weights, not a config's kernels: these in
+# weights/<name>, and VIN (without a "vin" model given) per map size.
+OWN_WEIGHTS_NAMES = {"VIN64": "vin64", "MPNet": "mpnet64"}
+LEARNED["VIN64"] = lambda k, o: vin_planner(weights=OWN_WEIGHTS_NAMES["VIN64"],
+                                            steps_per_side=o.steps_per_side)
 
 
 # MPNet (Qureshi et al. 2019, adapted to grids; wpn_jax.models.mpnet, trained by
@@ -293,5 +310,13 @@ def mpnet_planner(weights: str = "mpnet64", *, loaded=None) -> Planner:
     return plan
 
 
-LEARNED["MPNet"] = lambda k, o: mpnet_planner()
-OWN_WEIGHTS = (*OWN_WEIGHTS, "MPNet")  # finds weights/mpnet64 itself
+LEARNED["MPNet"] = lambda k, o: mpnet_planner(OWN_WEIGHTS_NAMES["MPNet"])
+OWN_WEIGHTS = ("VIN", *OWN_WEIGHTS_NAMES)
+
+
+def own_weights_name(name: str, shape) -> str | None:
+    """The weights (``weights/<it>``) planner ``name`` of OWN_WEIGHTS loads for maps of
+    ``shape`` when it is given no model (None: it has none for that shape)."""
+    if name == "VIN":
+        return per_size_vin_weights(*shape)
+    return OWN_WEIGHTS_NAMES[name]
