@@ -2,21 +2,36 @@
 
 import importlib.util
 import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
-import jax
-import numpy as np
-import pytest
-from flax import nnx
+# One JAX compile cache on disk for the session and every process it starts (train.py,
+# eval.py, notebook kernels, Dask workers), set before JAX is imported: tests build the
+# same programs again and again (each closure or process compiles anew), and a fresh one
+# per session keeps runs independent of each other and of ~/.cache.
+_COMPILE_CACHE = tempfile.mkdtemp(prefix="wpn-jax-tests-jax-cache-")
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _COMPILE_CACHE
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
 
-from wpn_jax import data, training
-from wpn_jax.checkpoint import load_kernels
-from wpn_jax.config import load_config
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from flax import nnx  # noqa: E402
+
+from wpn_jax import data, training  # noqa: E402
+from wpn_jax.checkpoint import load_kernels  # noqa: E402
+from wpn_jax.config import load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
 train_script = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(train_script)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_COMPILE_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

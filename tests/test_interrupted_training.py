@@ -6,7 +6,6 @@ loaded. Why one chain of kills: each killed process pays JAX's start and compile
 and the resumed chain trains every phase once, as the reference did."""
 
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -66,14 +65,11 @@ def _phases(workdir: Path) -> list[str]:
 
 
 def _killed_at(point: str, workdir: Path, dataset_dir: Path, script: Path) -> None:
-    # The killed processes share a JAX compilation cache: each would otherwise compile
-    # again every step function its predecessor compiled (the resumed phase's).
-    cache = script.parent / "jax-cache"
-    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(cache),
-           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    # The killed processes share the session's JAX compile cache (conftest): each would
+    # otherwise compile again every step function its predecessor compiled.
     done = subprocess.run([sys.executable, str(script), point, str(ROOT / "train.py"),
                            *_args(workdir, dataset_dir)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600, env=env)
+                          text=True, timeout=600)
     assert done.returncode == -signal.SIGKILL, f"{point}: {done.stderr[-2000:]}"
 
 

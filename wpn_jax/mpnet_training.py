@@ -40,7 +40,14 @@ from wpn_jax.checkpoint import (
 from wpn_jax.models import create
 from wpn_jax.models.cae import CAE
 from wpn_jax.models.mpnet import PlanningMLP, plan_batch, to_unit
-from wpn_jax.training import Logger, compute_latents, epoch_means, restore_progress, run_epochs
+from wpn_jax.training import (
+    Logger,
+    compute_latents,
+    device_jit,
+    epoch_means,
+    restore_progress,
+    run_epochs,
+)
 from wpn_jax.vin_training import load_demos
 
 NAME = "mpnet"
@@ -149,7 +156,7 @@ def make_train(config, steps_per_epoch: int, size: int):
     dropout_key = jax.random.fold_in(jax.random.fold_in(jax.random.key(config.seed),
                                                         MODEL_ID), 1)
 
-    @jax.jit
+    @device_jit
     def train_step(state, step, *batch):
         key = jax.random.fold_in(dropout_key, step)  # masks of step ``step``
         grads, sums = jax.grad(loss_fn, has_aux=True)(state["params"], key, *batch)
@@ -157,7 +164,7 @@ def make_train(config, steps_per_epoch: int, size: int):
         return {"params": optax.apply_updates(state["params"], updates), "opt": opt,
                 "sums": state["sums"] + sums}
 
-    @jax.jit
+    @device_jit
     def eval_sums(state, *batch):
         return sums_of(state["params"], None, *batch)
 

@@ -117,13 +117,44 @@ def _sequence_sums(logits, actions, mask):
     return jnp.stack([(ce * m).sum(), (correct * m).sum(), m.sum()])
 
 
+# Fields of ``config.train`` that change no compiled step (stopping, saving, logging).
+NOT_IN_STEPS = ("progress", "checkpoint_every_steps", "stop_after_steps")
+_built: dict[str, object] = {}
+
+
+def built_once(build: Callable, config, *parts):
+    """``build(config, *parts)``, once per process for equal configs (but for the fields
+    of ``NOT_IN_STEPS``) and parts: a later phase, DAgger round or in-process resume gets
+    the same jitted functions instead of new closures that compile again (3 s a step
+    function for the smoke config's kernels)."""
+    cfg = config.to_dict()
+    cfg["train"] = {k: v for k, v in cfg["train"].items() if k not in NOT_IN_STEPS}
+    key = json.dumps([build.__module__, build.__qualname__, cfg, parts], sort_keys=True,
+                     default=str)
+    if key not in _built:
+        _built[key] = build(config, *parts)
+    return _built[key]
+
+
+def device_jit(fn):
+    """``jax.jit`` with every argument placed on the default device. Fresh arrays are
+    uncommitted, restored and computed ones committed, and plain ``jax.jit`` compiles once
+    per mix of the two (each kernel's step three times in one training run)."""
+    return jax.jit(fn, in_shardings=jax.sharding.SingleDeviceSharding(jax.devices()[0]))
+
+
 def make_train(config, name: str) -> TrainFns:
-    """Jitted training functions of model ``name`` (``cae``, ``view``, ``map``).
+    """Jitted training functions of model ``name`` (``cae``, ``view``, ``map``), built
+    once per config (:func:`built_once`).
 
     Batches: the CAE takes ``(x, weight)`` with x (B, S, S) in [-1, 1] and weight (B,)
     (0 for padding rows); the kernels take ``(features, actions, mask, latents)``,
     latents (B, L) for the map kernel and None for the view kernel.
     """
+    return built_once(_make_train, config, name)
+
+
+def _make_train(config, name: str) -> TrainFns:
     graphdef, params, stats = nnx.split(create_model(config, name), nnx.Param, nnx.BatchStat)
     tx = _optimizer(config, name)
 
@@ -143,7 +174,7 @@ def make_train(config, name: str) -> TrainFns:
         sums, new_stats = forward_sums(params, stats, batch, True)
         return sums[0] / jnp.maximum(sums[2], 1.0), (sums, new_stats)
 
-    @jax.jit
+    @device_jit
     def train_step(state, *batch):
         grads, (sums, new_stats) = jax.grad(loss_fn, has_aux=True)(
             state["params"], state["batch_stats"], batch)
@@ -151,11 +182,11 @@ def make_train(config, name: str) -> TrainFns:
         return {"params": optax.apply_updates(state["params"], updates),
                 "batch_stats": new_stats, "opt": opt, "sums": state["sums"] + sums}
 
-    @jax.jit
+    @device_jit
     def eval_sums(state, *batch):
         return forward_sums(state["params"], state["batch_stats"], batch, False)[0]
 
-    @jax.jit
+    @device_jit
     def loss(state, *batch):
         sums = eval_sums(state, *batch)
         return sums[0] / jnp.maximum(sums[2], 1.0)

@@ -17,7 +17,6 @@ through ``training.Logger``; a rerun resumes bit for bit, Ctrl-C saves first.
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -39,7 +38,14 @@ from wpn_jax.checkpoint import (
 )
 from wpn_jax.models import create
 from wpn_jax.models.vin import VIN
-from wpn_jax.training import Logger, epoch_means, restore_progress, run_epochs
+from wpn_jax.training import (
+    Logger,
+    built_once,
+    device_jit,
+    epoch_means,
+    restore_progress,
+    run_epochs,
+)
 
 NAME = "vin"
 MODEL_ID = 3  # after training.MODEL_IDS' cae 0, view 1, map 2: its own key stream
@@ -184,21 +190,11 @@ class VINTrainFns:
     eval_sums: object
 
 
-# Fields that change no compiled step (stopping, saving, logging).
-NOT_IN_STEPS = ("progress", "checkpoint_every_steps", "stop_after_steps")
-_compiled: dict[str, VINTrainFns] = {}
-
-
 def make_train(config, steps_per_epoch: int) -> VINTrainFns:
     """Jitted training functions of ``config``'s VIN (batches of :func:`demo_batches`);
-    the same config in one process gets the same functions (no second compile when a
-    run resumes in-process)."""
-    train = {k: v for k, v in config.train.to_dict().items() if k not in NOT_IN_STEPS}
-    key = json.dumps([config.seed, config.vin.to_dict(), train, steps_per_epoch],
-                     sort_keys=True)
-    if key not in _compiled:
-        _compiled[key] = _make_train(config, steps_per_epoch)
-    return _compiled[key]
+    the same config in one process gets the same functions (``training.built_once``: no
+    second compile when a run resumes in-process)."""
+    return built_once(_make_train, config, steps_per_epoch)
 
 
 def _make_train(config, steps_per_epoch: int) -> VINTrainFns:
@@ -220,14 +216,14 @@ def _make_train(config, steps_per_epoch: int) -> VINTrainFns:
         sums = sums_of(params, *batch)
         return sums[0] / jnp.maximum(sums[2], 1.0), sums
 
-    @jax.jit
+    @device_jit
     def train_step(state, *batch):
         grads, sums = jax.grad(loss_fn, has_aux=True)(state["params"], *batch)
         updates, opt = tx.update(grads, state["opt"], state["params"])
         return {"params": optax.apply_updates(state["params"], updates), "opt": opt,
                 "sums": state["sums"] + sums}
 
-    @jax.jit
+    @device_jit
     def eval_sums(state, *batch):
         return sums_of(state["params"], *batch)
 

@@ -1,6 +1,8 @@
 """Learned models: the convolutional auto-encoder (:mod:`.cae`), the LSTM view / map
 kernels (:mod:`.lstm`) and MPNet's planning network (:mod:`.mpnet`), in Flax NNX."""
 
+import functools
+
 import jax
 from flax import nnx
 
@@ -14,8 +16,18 @@ __all__ = ["CAE", "create", "LSTMKernel", "encode", "kernel_policy", "map_inputs
 
 def create(cls, *args, key=0, **kwargs):
     """``cls(*args, **kwargs, rngs=nnx.Rngs(key))`` initialised inside ``jax.jit``: eager
-    initialisation compiles every op on its own (17 s for the CAE on 2 cores, 0.5 s so)."""
+    initialisation compiles every op on its own (17 s for the CAE on 2 cores, 0.5 s so).
+    ``args`` and ``kwargs`` must be hashable: one compiled initialiser per architecture."""
     key = jax.random.key(key) if isinstance(key, int) else key
-    graphdef = nnx.graphdef(nnx.eval_shape(lambda: cls(*args, **kwargs, rngs=nnx.Rngs(0))))
-    state = jax.jit(lambda k: nnx.state(cls(*args, **kwargs, rngs=nnx.Rngs(k))))(key)
-    return nnx.merge(graphdef, state)
+    graphdef, init = _initialiser(cls, args, tuple(sorted(kwargs.items())))
+    return nnx.merge(graphdef, init(key))
+
+
+@functools.cache
+def _initialiser(cls, args, kwargs):
+    """(graphdef, jitted key -> state) of one architecture, built once per process: a new
+    jitted lambda per model would compile again (1.5 s per LSTM kernel, 6 s per CAE)."""
+    def build(rngs):
+        return cls(*args, **dict(kwargs), rngs=rngs)
+    graphdef = nnx.graphdef(nnx.eval_shape(lambda: build(nnx.Rngs(0))))
+    return graphdef, jax.jit(lambda k: nnx.state(build(nnx.Rngs(k))))
