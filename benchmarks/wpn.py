@@ -6,8 +6,9 @@ Maps: the generalized suite's first ``--maps`` unseen 64x64 maps
 (``benchmark.generalized_set``), half uniform, half house, as in benchmarks/rollout.py.
 One query per map, unreachable ones kept (even A* fails them). Planners, one run side by
 side on the same batch: A* (``planners.get_planner("A*")``), WPN-view and WPN-map (one
-kernel, ``--max-it`` 20), WPN (a bag of every view and map kernel of the ``--weights``
-directories, ``--bag-max-it`` 10), bagging (single shot, ``--bagging-steps-per-side``).
+kernel, ``--max-it`` 20), WPN (a bag of the ``--bag-models`` kernels, default the
+config's ``eval.bag_models``, of every ``--weights`` directory, ``--bag-max-it`` 10),
+bagging (the same bag, single shot, ``--bagging-steps-per-side``).
 WPN-view / WPN-map use the first directory's kernels. ``--weights`` takes a training run
 directory or an exported weights folder, anything ``checkpoint.load_kernels`` reads.
 
@@ -107,6 +108,9 @@ def main():
     ap.add_argument("--bag-max-it", type=int, default=10, help="WPN (bagging kernel)")
     ap.add_argument("--bagging-steps-per-side", type=float, default=2.0,
                     help="single-shot bagging rolls out this many x (H + W) steps at most")
+    ap.add_argument("--bag-models", nargs="+", default=None, choices=("view", "map"),
+                    help="which kernels of each weights directory join the bag "
+                         "(default: eval.bag_models)")
     ap.add_argument("--figure", default="docs/figures/wpn_vs_astar.png")
     ap.add_argument("--json", default=None, help="also write the rows here")
     ap.add_argument("--untrained", default=None, metavar="CONFIG",
@@ -116,15 +120,16 @@ def main():
 
     sets = weight_sets(dirs, args.untrained)
     # The registry's planners, as eval.py runs them: WPN-view / WPN-map from the first
-    # set, WPN and bagging from the bag of every set's kernels.
+    # set, WPN and bagging from the bag of every set's bag_models kernels.
     kernels = {**sets[0], "bag": sets}
     options = config.shared_eval_config()
     options.wpn_kernel_max_it, options.wpn_max_it = args.max_it, args.bag_max_it
     options.steps_per_side = args.bagging_steps_per_side
+    options.bag_models = tuple(args.bag_models or options.bag_models)
     names = ["A*"] + [n for n, needs in (("WPN-view", {"view"}), ("WPN-map", {"map", "cae"}))
                       if needs <= set(sets[0])] + ["WPN", "bagging"]
     entries = [(name, planners.get_planner(name, kernels, options)) for name in names]
-    bagged = planners.bag_kernel(kernels)
+    bagged = planners.bag_kernel(kernels, options.bag_models)
     grids, starts, goals = test_maps(args.maps)
     print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: {len(bagged.members)} kernels of "
           f"{', '.join(map(str, dirs))}; occupancy {metrics.occupancy_pct(grids):.1f}%")

@@ -56,13 +56,22 @@ def eval_config() -> ml_collections.ConfigDict:
     # Learned planners. Single-shot rollouts (view, map, bagging) stop after
     # steps_per_side * (H + W) steps at most; WPN's global kernel rolls out wpn_max_it
     # steps per waypoint (the paper: 10 for the bag), WPN-view / WPN-map wpn_kernel_max_it
-    # (the paper: 20). The bag: the view and map kernels of these configs' shipped weights
-    # (weights/<name>), in this order (ties go to the earliest).
+    # (the paper: 20). The bag: the bag_models kernels of these configs' shipped weights
+    # (weights/<name>), config by config in this order (ties go to the earliest). View
+    # kernels only: on the 1,500 64x64 benchmark maps (benchmarks/wpn.py) the 4 view
+    # kernels gave WPN 12.3% path excess and 5.73% search at 9.4x A*'s time, the 4 view
+    # + 2 map kernels 11.9% and 5.62% at 37.3x (each map kernel encodes every map with
+    # its CAE), mixed64's view + map kernels alone 18.3% and 5.57% at 19.2x.
     c.steps_per_side = 2.0
     c.wpn_max_it = 10
     c.wpn_kernel_max_it = 20
     c.bag = ("mixed64", "house64", "uniform64", "block64")
-    # --quick: every suite at this many maps per size / queries per large map.
+    c.bag_models = ("view",)
+    # --quick: every suite at this many maps per size / queries per large map, on the
+    # generalized suite's quick_sizes (None: the smallest and the largest of sizes). Each
+    # size is a shape every planner compiles for: most of a quick run's time on a fresh
+    # machine.
+    c.quick_sizes = None
     c.quick_maps_per_size = 60
     c.quick_large_queries_per_map = 1
     c.quick_houseexpo_maps = 5

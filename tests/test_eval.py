@@ -106,6 +106,17 @@ def test_the_partial_set_holds_connected_queries_and_the_ablation_the_generalize
     np.testing.assert_array_equal(ablation.grids, generalized.grids)
 
 
+def test_quick_runs_the_smallest_and_largest_generalized_sizes_or_those_named():
+    config = load_config("house64").eval
+    assert benchmark.generalized_counts(config) == {8: 3000, 16: 3000, 28: 3000, 64: 1500}
+    assert benchmark.generalized_counts(config, quick=True) == {8: 60, 64: 60}
+    config.quick_sizes = (16,)
+    assert benchmark.generalized_counts(config, quick=True) == {16: 60}
+    config.quick_sizes = (12,)
+    with pytest.raises(ValueError, match=r"eval.quick_sizes \(12,\) must be some of"):
+        benchmark.generalized_counts(config, quick=True)
+
+
 def test_paper_comparison_puts_the_paper_beside_ours():
     row = {"suite": "generalized", "maps": "64x64", "planner": "A*", "success_rate": 97.0,
            "path_excess_pct": 0.0, "search_pct": 9.0, "time_per_query_s": 1e-4}

@@ -56,6 +56,20 @@ def test_registered_wpn_planners_run_from_weights(kernels, name):
     assert np.all(np.isfinite(out.length[out.success]))
 
 
+def test_the_bag_holds_the_bag_models_of_every_weight_set(kernels):
+    def names(sets, models):
+        return [m.name for m in planners.bag_kernel(sets, models).members]
+
+    two = {**kernels, "bag": [kernels, kernels]}
+    assert names(two, load_config("smoke").eval.bag_models) == ["view", "view"]
+    assert names(two, ("view", "map")) == ["view", "map", "view", "map"]
+    no_map = {"bag": [{"view": kernels["view"]}, kernels]}
+    assert names(no_map, ("view", "map")) == ["view", "view", "map"]
+    assert names(kernels, ("map",)) == ["map"]  # no "bag": the config's own kernels
+    with pytest.raises(ValueError, match="eval.bag_models must be some of"):
+        planners.bag_kernel(two, ("cae",))
+
+
 def test_distinct_cells_counts_each_cell_once():
     traces = np.array([[[0, 0], [0, 1], [0, 1], [1, 1], [0, 0]],
                        [[2, 3], [2, 3], [2, 3], [2, 3], [2, 3]]])

@@ -49,10 +49,22 @@ class QuerySet:
         return len(self.starts)
 
 
+def generalized_counts(config, quick: bool = False) -> dict[int, int]:
+    """{size: maps} of the generalized suite; ``quick``: ``quick_maps_per_size`` maps of
+    each of the ``quick_sizes`` (None: the smallest and the largest size)."""
+    if not quick:
+        return dict(zip(config.sizes, config.maps_per_size, strict=True))
+    sizes = config.quick_sizes or sorted({min(config.sizes), max(config.sizes)})
+    if not set(sizes) <= set(config.sizes):
+        raise ValueError(f"eval.quick_sizes {tuple(sizes)} must be some of eval.sizes "
+                         f"{tuple(config.sizes)}")
+    return {s: config.quick_maps_per_size for s in sizes}
+
+
 def generalized_sets(config, quick: bool = False) -> Iterator[QuerySet]:
     """Unseen maps of every test kind, equally many of each, per size."""
-    for size, count in zip(config.sizes, config.maps_per_size, strict=True):
-        yield generalized_set(config, size, config.quick_maps_per_size if quick else count)
+    for size, count in generalized_counts(config, quick).items():
+        yield generalized_set(config, size, count)
 
 
 def generalized_set(config, size: int, count: int) -> QuerySet:
@@ -207,7 +219,7 @@ def ablation_set(config, quick: bool = False) -> QuerySet:
     ``quick_ablation_maps`` (None: the quick set's) of ``quick_ablation_size`` (None: the
     smallest)."""
     if quick:
-        size = config.quick_ablation_size or min(config.sizes)
+        size = config.quick_ablation_size or min(generalized_counts(config, quick))
         count = config.quick_ablation_maps or config.quick_maps_per_size
     else:
         size, count = config.ablation_size or max(config.sizes), config.ablation_maps
@@ -288,11 +300,9 @@ def query_set(suite: str, config, name: str, quick: bool = False) -> QuerySet:
     """The set ``name`` of ``suite`` alone (the same as in :func:`query_sets`), built
     without the suite's other sets; an unknown name lists the known ones."""
     if suite == "generalized":
-        sizes = {f"{s}x{s}": (s, c) for s, c in zip(config.sizes, config.maps_per_size,
-                                                   strict=True)}
+        sizes = {f"{s}x{s}": (s, c) for s, c in generalized_counts(config, quick).items()}
         if name in sizes:
-            size, count = sizes[name]
-            return generalized_set(config, size, config.quick_maps_per_size if quick else count)
+            return generalized_set(config, *sizes[name])
         known = list(sizes)
     elif suite == "houseexpo":
         size = config.houseexpo_size

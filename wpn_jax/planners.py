@@ -148,14 +148,18 @@ def _map(kernels):
     return wpn.map_kernel(*_needs(kernels, "map", "cae"))
 
 
-def bag_kernel(kernels):
-    """The view kernel, and the map kernel where there is one, of every weight set in
-    ``kernels["bag"]`` (default: the evaluated config's own), in that order."""
+def bag_kernel(kernels, models):
+    """The kernels named in ``models`` ("view", "map"; a config's ``eval.bag_models``) of
+    every weight set in ``kernels["bag"]`` (default: the evaluated config's own), set by
+    set in that order; a set without one of them gives the others."""
     from wpn_jax import wpn
 
+    builders = {"view": _view, "map": _map}
+    models = tuple(models)
+    if not models or not set(models) <= set(builders):
+        raise ValueError(f"eval.bag_models must be some of 'view', 'map', got {models!r}")
     sets = kernels.get("bag") or [kernels]
-    return wpn.bag([k for models in sets
-                    for k in (_view(models), *([_map(models)] if "map" in models else []))])
+    return wpn.bag([builders[m](found) for found in sets for m in models if m in found])
 
 
 def waypoint_kernel(name: str, kernels: dict, options):
@@ -163,7 +167,7 @@ def waypoint_kernel(name: str, kernels: dict, options):
     ``wpn_max_it``; WPN-view / WPN-map one kernel with ``wpn_kernel_max_it`` (also what
     the partial-map robots plan with)."""
     if name == "WPN":
-        return bag_kernel(kernels), options.wpn_max_it
+        return bag_kernel(kernels, options.bag_models), options.wpn_max_it
     return {"WPN-view": _view, "WPN-map": _map}[name](kernels), options.wpn_kernel_max_it
 
 
@@ -186,7 +190,7 @@ LEARNED: dict[str, Callable[[dict, object], Planner]] = {
     "view": lambda k, o: kernel_planner(*_needs(k, "view"), steps_per_side=o.steps_per_side),
     "map": lambda k, o: kernel_planner(*_needs(k, "map", "cae"),
                                        steps_per_side=o.steps_per_side),
-    "bagging": lambda k, o: _bagging(bag_kernel(k), o.steps_per_side),
+    "bagging": lambda k, o: _bagging(bag_kernel(k, o.bag_models), o.steps_per_side),
     "WPN": functools.partial(_wpn, "WPN"),
     "WPN-view": functools.partial(_wpn, "WPN-view"),
     "WPN-map": functools.partial(_wpn, "WPN-map"),
