@@ -2,6 +2,9 @@
 Dijkstra on a graph built here, pyastar2d on its own model, and hand-made cases."""
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import hypothesis.extra.numpy as hnp
@@ -16,7 +19,7 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
 from wpn_jax import astar, maps
-from wpn_jax.errors import PlanningInputError
+from wpn_jax.errors import EnvironmentSetupError, PlanningInputError
 
 MOVINGAI = Path(__file__).resolve().parents[1] / "data" / "movingai"
 MAPS = sorted(MOVINGAI.glob("*/*.map"))
@@ -420,6 +423,40 @@ def test_callback_reports_bad_active_queries_only():
     with pytest.raises(PlanningInputError, match="one query"):
         astar.plan_callback(grid, jnp.zeros((3, 2), jnp.int32), jnp.zeros(2, jnp.int32),
                             max_path_len=5)
+
+
+# A batch of maps big enough that XLA copies the callback's arguments on its thread pool
+# (60 64x64 maps: jax 0.10.2 hung on one core before wpn_jax sized that pool).
+_ONE_CORE_BATCH = """
+import os
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+import jax, numpy as np
+from wpn_jax import astar
+grids = np.zeros((60, 64, 64), bool)
+grids[:, 10:50, 30] = True
+starts, goals = np.zeros((60, 2), np.int32), np.full((60, 2), 63, np.int32)
+solve = jax.jit(jax.vmap(lambda g, s, t: astar.plan_callback(g, s, t, max_path_len=256).length))
+print(float(np.asarray(solve(grids, starts, goals))[0]))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="Linux only")
+def test_callback_runs_on_a_single_core():
+    env = {k: v for k, v in os.environ.items() if k not in ("PJRT_NPROC", "NPROC")}
+    done = subprocess.run([sys.executable, "-c", _ONE_CORE_BATCH], env=env, timeout=180,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    grid = np.zeros((64, 64), bool)
+    grid[10:50, 30] = True
+    expected = astar.plan(grid, (0, 0), (63, 63)).length
+    assert float(done.stdout) == pytest.approx(expected)
+
+
+def test_callback_refuses_a_one_thread_pool(monkeypatch):
+    monkeypatch.setenv("PJRT_NPROC", "1")
+    with pytest.raises(EnvironmentSetupError, match="PJRT_NPROC=2"):
+        jax.jit(lambda s: astar.plan_callback(np.zeros((4, 4), bool), s, jnp.array([3, 3]),
+                                              max_path_len=8))(jnp.array([0, 0]))
 
 
 # --------------------------------------------------------------------------- pyastar2d

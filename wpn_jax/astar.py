@@ -27,8 +27,9 @@ import jax.numpy as jnp
 import numpy as np
 from numba import njit
 
+import wpn_jax
 from wpn_jax.actions import DELTAS, IS_DIAGONAL
-from wpn_jax.errors import PlanningInputError
+from wpn_jax.errors import EnvironmentSetupError, PlanningInputError
 
 # A heap key is one int64: f rounded to a multiple of 1/fscale in the high bits, a
 # tie-break in the low _TIE_BITS. Rounding makes mathematically equal f-values reached
@@ -504,6 +505,11 @@ def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
             f"plan_callback takes one query (vmap it for batches): grid (H, W), start and "
             f"goal (2,), active (); got {grid.shape}, {start.shape}, {goal.shape}, "
             f"{active.shape}")
+    if wpn_jax.xla_cpu_threads() < 2:  # see wpn_jax/__init__.py: it would hang
+        raise EnvironmentSetupError(
+            "plan_callback needs XLA's CPU thread pool to have 2 threads or more, and this "
+            f"process gives it {wpn_jax.xla_cpu_threads()} (PJRT_NPROC / NPROC, else its "
+            "usable cores): set PJRT_NPROC=2 before JAX starts, or import wpn_jax first")
     h, w = grid.shape
     _options((h, w), diagonal_cost, corner_cutting, weight, greedy, tie_break)  # fail now
     options = dict(diagonal_cost=diagonal_cost, corner_cutting=corner_cutting, weight=weight,

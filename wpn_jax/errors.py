@@ -27,3 +27,7 @@ class MapFormatError(WpnError, ValueError):
 
 class PlanningInputError(WpnError, ValueError):
     """A planning query that makes no sense: a start or goal off the map or on an obstacle."""
+
+
+class EnvironmentSetupError(WpnError, RuntimeError):
+    """A process set up so that a computation would hang or fail: names the setting."""
