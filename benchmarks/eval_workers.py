@@ -8,8 +8,9 @@ then on a LocalCluster of ``--workers`` processes (one thread each; the cluster'
 is timed apart and included in the total), and checks that the rows are identical but
 for the timings. Both runs start without this process's caches of query sets and
 planners; JAX's compile cache on disk (``distributed.enable_compile_cache``) is shared,
-so run the script twice for warm-cache figures. Prints the load average, since the
-machine may be shared: quote the ratio.
+so run the script twice for warm-cache figures. Prints the CPU time of each run (the
+workers' and this process's for the cluster), i.e. how many cores were busy, and the load
+average, since the machine may be shared: quote the ratio.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
 import time
 
@@ -26,6 +28,12 @@ from wpn_jax.config import load_config, split_config_overrides
 
 def _without_times(rows):
     return json.dumps([{k: v for k, v in r.items() if k != "time_per_query_s"} for r in rows])
+
+
+def _cpu_seconds() -> float:
+    """CPU time (user + system) this process has used so far."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def main(argv: list[str]) -> int:
@@ -47,19 +55,24 @@ def main(argv: list[str]) -> int:
     print(f"{args.config} {args.suite}: {shards} shards of <= {run.shard_size} queries, "
           f"planners {', '.join(names)}; load average {os.getloadavg()[0]:.1f}")
 
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), _cpu_seconds()
     local = distributed.evaluate(run).rows
-    local_s = time.perf_counter() - began
-    print(f"one process: {local_s:.1f} s; load average {os.getloadavg()[0]:.1f}")
+    local_s, local_cpu = time.perf_counter() - began, _cpu_seconds() - cpu
+    print(f"one process: {local_s:.1f} s, CPU {local_cpu:.1f} s ({local_cpu / local_s:.2f} "
+          f"cores busy); load average {os.getloadavg()[0]:.1f}")
 
     distributed.clear_caches()
     began = time.perf_counter()
     with distributed.connect(workers=args.workers) as client:
         started_s = time.perf_counter() - began
+        cpu = _cpu_seconds()
         spread = distributed.evaluate(run, client=client).rows
-    workers_s = time.perf_counter() - began
-    print(f"{args.workers} workers: {workers_s:.1f} s (cluster start {started_s:.1f} s); "
-          f"load average {os.getloadavg()[0]:.1f}")
+        workers_s = time.perf_counter() - began
+        # Workers start idle: their CPU time is this run's, plus the driver's.
+        workers_cpu = sum(client.run(_cpu_seconds).values()) + _cpu_seconds() - cpu
+    print(f"{args.workers} workers: {workers_s:.1f} s (cluster start {started_s:.1f} s), CPU "
+          f"{workers_cpu:.1f} s in the workers and this process ({workers_cpu / workers_s:.2f} "
+          f"cores busy); load average {os.getloadavg()[0]:.1f}")
 
     same = _without_times(local) == _without_times(spread)
     print(f"\nqueries: {sum(r['queries'] for r in local if r['planner'] == names[0])}, "

@@ -2,6 +2,7 @@
 mid-shard, resuming from stored shards, and shard stores of another run refused."""
 
 import json
+from dataclasses import replace as dataclasses_replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -190,6 +191,25 @@ def test_a_jax_planner_compiles_once_for_every_shard_of_a_set():
     results += [distributed.compute_shard(s) for s in shards[1:]]
     assert rollout.cache_size() == compiled  # the padded shard reused the program
     assert [len(r["success"]) for r in results] == [4, 4, 2]
+
+
+def test_the_shard_queue_keeps_each_program_on_as_few_workers_as_keep_them_busy():
+    run = _run(shard_size=1000, planner_names=("A*",), suites=("generalized",))
+    spec = distributed.plan_shards(run)[0]
+
+    def shards(planner, count):
+        return [dataclasses_replace(spec, planner=planner, start=i, stop=i + 1, padded=1)
+                for i in range(count)]
+
+    queue = distributed.ShardQueue(shards("WPN", 4) + shards("view", 2) + shards("A*", 1))
+    taken = [(w, queue.next_for(w)) for w in ("a", "b", "a", "b")]
+    # a starts WPN, b (WPN taken) the next group; each goes on with its own.
+    assert [(w, s.planner, s.start) for w, s in taken] == [
+        ("a", "WPN", 0), ("b", "view", 0), ("a", "WPN", 1), ("b", "view", 1)]
+    # b's group is done: the next group nobody has, then half of a's, from its end.
+    rest = [(w, s.planner, s.start) for w in ("b", "b", "a") if (s := queue.next_for(w))]
+    assert rest == [("b", "A*", 0), ("b", "WPN", 3), ("a", "WPN", 2)]
+    assert queue.next_for("a") is None and queue.next_for("b") is None and len(queue) == 0
 
 
 def test_partial_and_ablation_on_two_workers_give_the_local_rows(client):

@@ -13,7 +13,9 @@ in a :class:`ShardStore` (one JSON file each, written atomically) and reloaded b
 resumed run. Dask reschedules the shard of a worker that died; results are keyed by
 shard id, so a shard computed twice still counts once. Every process keeps JAX's
 compiled programs on disk (:func:`enable_compile_cache`), so workers do not each pay
-for compiling the map generators and planners again.
+for compiling the map generators and planners again; the waypoint loops cannot be kept
+there (host callbacks), so :class:`ShardQueue` hands a worker more shards of the programs
+it has already built.
 """
 
 from __future__ import annotations
@@ -421,16 +423,90 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
                       missing(run))
 
 
+class ShardQueue:
+    """The shards left to hand out, by program: a (suite, set, planner) group shares one
+    compiled program, and on a worker the first shard of a group pays for compiling or
+    loading it (the waypoint loops, whose A* is a host callback, never reach JAX's disk
+    cache: every process compiles them, ~10 s a shape). So a worker gets more of the
+    groups it has started, then the next group nobody has, then half of the group with
+    the most shards left: each program is built on as few workers as keep all of them
+    busy."""
+
+    def __init__(self, specs: Iterable[ShardSpec]):
+        self.groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
+        for spec in specs:
+            self.groups.setdefault((spec.suite, spec.maps, spec.planner), []).append(spec)
+        self.started: dict[str, list[tuple[str, str, str]]] = {}  # worker -> its groups
+        self.owners: dict[tuple[str, str, str], set[str]] = {}
+
+    def __len__(self) -> int:
+        return sum(len(g) for g in self.groups.values())
+
+    def next_for(self, worker: str) -> ShardSpec | None:
+        """The shard ``worker`` should compute next (None: none left)."""
+        mine = [key for key in self.started.get(worker, ()) if self.groups[key]]
+        fresh = [key for key, left in self.groups.items() if left and key not in self.owners]
+        if mine:
+            key = mine[-1]
+        elif fresh:
+            key = fresh[0]
+        else:  # share the group with the most shards per worker on it
+            left = [key for key, specs in self.groups.items() if specs]
+            if not left:
+                return None
+            key = max(left, key=lambda k: len(self.groups[k]) / len(self.owners[k]))
+            # take from its end: its first owner goes on from the front
+            self._own(worker, key)
+            return self.groups[key].pop()
+        self._own(worker, key)
+        return self.groups[key].pop(0)
+
+    def _own(self, worker: str, key) -> None:
+        if worker not in self.owners.setdefault(key, set()):
+            self.owners[key].add(worker)
+            self.started.setdefault(worker, []).append(key)
+
+
+# Shards handed to a worker ahead of the one it computes: it never waits on the driver.
+IN_FLIGHT_PER_THREAD = 2
+
+
 def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callable,
                    bar) -> None:
+    """Compute ``todo`` on the client's workers, handing each worker shards from
+    :class:`ShardQueue` as it finishes others."""
     from distributed import as_completed
 
-    # pure=False: every run computes afresh. retries: a shard that raised (say, a worker
-    # out of memory) runs again; a worker that died has its shard rescheduled by Dask.
-    futures = {client.submit(compute_shard, spec, fault_marker, key=f"shard-{spec.shard_id}",
-                             pure=False, retries=2): spec for spec in todo}
-    for future in as_completed(futures):
-        spec = futures[future]
+    queue = ShardQueue(todo)
+    running = as_completed()
+    spec_of, worker_of, busy = {}, {}, {}
+
+    def submit(spec: ShardSpec, worker: str | None) -> None:
+        # pure=False: every run computes afresh. retries: a shard that raised (say, a
+        # worker out of memory) runs again. allow_other_workers: if that worker dies, Dask
+        # reschedules its shards on another.
+        future = client.submit(compute_shard, spec, fault_marker, key=f"shard-{spec.shard_id}",
+                               pure=False, retries=2, workers=[worker] if worker else None,
+                               allow_other_workers=True)
+        spec_of[future], worker_of[future] = spec, worker
+        busy[worker] = busy.get(worker, 0) + 1
+        running.add(future)
+
+    def feed() -> None:
+        workers = client.scheduler_info().get("workers", {})
+        if not workers:  # none yet (SLURM jobs queued, say): Dask places them as they come
+            while len(queue):
+                submit(queue.next_for(""), None)
+            return
+        for worker, info in workers.items():
+            slots = IN_FLIGHT_PER_THREAD * info.get("nthreads", 1)
+            while busy.get(worker, 0) < slots and len(queue):
+                submit(queue.next_for(worker), worker)
+
+    feed()
+    for future in running:
+        spec = spec_of.pop(future)
+        busy[worker_of.pop(future)] -= 1
         try:
             result = future.result()
         except WpnError:
@@ -443,6 +519,7 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
         finished(spec, result)
         bar.set_postfix_str(f"{spec.suite} {spec.maps} {spec.planner}")
         bar.update()
+        feed()
 
 
 def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
