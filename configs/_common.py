@@ -61,7 +61,8 @@ def eval_config() -> ml_collections.ConfigDict:
     # kernels only: on the 1,500 64x64 benchmark maps (benchmarks/wpn.py) the 4 view
     # kernels gave WPN 12.3% path excess and 5.73% search at 9.4x A*'s time, the 4 view
     # + 2 map kernels 11.9% and 5.62% at 37.3x (each map kernel encodes every map with
-    # its CAE), mixed64's view + map kernels alone 18.3% and 5.57% at 19.2x.
+    # its CAE), mixed64's view + map kernels alone 18.3% and 5.57% at 19.2x (house64's
+    # kernels then of hidden size 8; at 32, the 4 view kernels: 12.3%, 5.71%, 9.5x).
     c.steps_per_side = 2.0
     c.wpn_max_it = 10
     c.wpn_kernel_max_it = 20

@@ -8,17 +8,19 @@ export the weights eval.py uses by default:
 Evaluate:
     python eval.py --config house64 --suite generalized
 
-Shipped weights (weights/house64, trained 2026-12-13 on this 2-core machine while other
-jobs shared it, so times are upper bounds): CAE 20 epochs, 37 min, validation MSE 0.025
-(maps in [-1, 1]); view kernel 100 epochs, 9 min, validation accuracy 0.883; map kernel
-50 epochs, 8 min, validation accuracy 0.863. The CAE is frozen for the map kernel.
+Shipped weights (weights/house64, trained 2026-12-13 on this 2-core machine, other jobs
+running, so times are upper bounds). CAE: 20 epochs, 37 min, validation MSE 0.025 (maps in
+[-1, 1]); frozen for the map kernel. The kernels (hidden size 32) were trained on that
+CAE, taken from the earlier shipped weights (a CAE serves kernels of another size):
+    python train.py --config house64 --start-from weights/house64
+view kernel 100 epochs, 10 min, kept epoch 91 (validation rollout success 0.64 on 500
+queries, per-step accuracy 0.947); map kernel 50 epochs, 8 min, kept epoch 46 (0.60,
+0.925). Their BatchNorm statistics are training's running means (not remeasured; at
+hidden size 8 remeasuring lowered both kernels' rollout success).
 Expected (python benchmarks/rollout.py --weights weights/house64, the generalized
-suite's 1,500 64x64 maps): A* success 95.9% (unreachable pairs kept); single-shot view
-25.6% (46.4% on house maps, 4.8% on uniform ones, which it never saw), map 20.3%.
-BatchNorm statistics measured over 300 training batches (python train.py --config
-house64 --recompute-batch-stats weights/house64 --config.train.val_rollout_queries=2000)
-lowered both kernels' validation rollout success (view 0.4774 -> 0.4559, map 0.3753 ->
-0.3742 on 2,000 queries), so the training statistics stay (batch_stats.json).
+suite's 1,500 64x64 maps): A* success 95.93% (unreachable pairs kept); single-shot view
+33.33% (60.93% on house maps, 5.73% on uniform ones, which it never saw), map 31.20%
+(56.67%, 5.73%). At hidden size 8: view 25.6% (46.4% on house maps), map 20.3%.
 """
 
 import ml_collections
@@ -27,5 +29,8 @@ from _common import CLASSIC_PLANNERS, KERNEL_PLANNERS, experiment_config
 
 def get_config() -> ml_collections.ConfigDict:
     c = experiment_config("house64", {"house": 10_000})
+    # Not the paper's 8 (as mixed64): validation rollout success 0.64 (500 queries)
+    # against 0.48 at 8 (930 queries) for the view kernel, 0.60 against 0.38 for the map.
+    c.train.hidden_size = 32
     c.eval.planners = CLASSIC_PLANNERS + KERNEL_PLANNERS  # weights/house64
     return c
