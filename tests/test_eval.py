@@ -172,14 +172,15 @@ def test_a_bad_argument_is_a_clear_error_on_the_command_line():
     (["--config", "house65"], "unknown config 'house65'"),
     (["--config.eval.sed=1"], "unknown config field 'eval.sed'"),
     (["--scheduler", "tcp://127.0.0.1:9"],
-     "no Dask scheduler answered at 'tcp://127.0.0.1:9' within 5 s"),
+     "no Dask scheduler answered at 'tcp://127.0.0.1:9' within 1 s"),
     (["--workers", "0"], "--workers must be at least 1, got 0"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "not allowed with argument"),
     (["--shard-size", "0"], "shard size must be a positive integer, got 0"),
     (["--config.eval.quick_partial_planners=('GBFS',)"],
      "eval.quick_partial_planners: 'GBFS' cannot run there"),
 ])
-def test_bad_arguments_are_clear_errors(args, fragment, capsys, tmp_path):
+def test_bad_arguments_are_clear_errors(args, fragment, capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(distributed, "CONNECT_TIMEOUT_S", 1)  # the default 5 s is idle time
     assert _main("--config", "smoke", "--quick", "--out", str(tmp_path), *args) == 2
     assert fragment in capsys.readouterr().err
 
