@@ -444,22 +444,18 @@ class ShardQueue:
 
     def next_for(self, worker: str) -> ShardSpec | None:
         """The shard ``worker`` should compute next (None: none left)."""
+        left = [key for key, specs in self.groups.items() if specs]
+        if not left:
+            return None
         mine = [key for key in self.started.get(worker, ()) if self.groups[key]]
-        fresh = [key for key, left in self.groups.items() if left and key not in self.owners]
-        if mine:
-            key = mine[-1]
-        elif fresh:
-            key = fresh[0]
-        else:  # share the group with the most shards per worker on it
-            left = [key for key, specs in self.groups.items() if specs]
-            if not left:
-                return None
-            key = max(left, key=lambda k: len(self.groups[k]) / len(self.owners[k]))
-            # take from its end: its first owner goes on from the front
-            self._own(worker, key)
-            return self.groups[key].pop()
+        fresh = [key for key in left if key not in self.owners]
+        if mine or fresh:
+            key, end = (mine[-1] if mine else fresh[0]), 0
+        else:  # share the group with the most shards per worker on it, from its end (its
+            # first owner goes on from the front)
+            key, end = max(left, key=lambda k: len(self.groups[k]) / len(self.owners[k])), -1
         self._own(worker, key)
-        return self.groups[key].pop(0)
+        return self.groups[key].pop(end)
 
     def _own(self, worker: str, key) -> None:
         if worker not in self.owners.setdefault(key, set()):
@@ -479,7 +475,7 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
 
     queue = ShardQueue(todo)
     running = as_completed()
-    spec_of, worker_of, busy = {}, {}, {}
+    in_flight: dict = {}  # future -> (its shard, the worker it was handed to)
 
     def submit(spec: ShardSpec, worker: str | None) -> None:
         # pure=False: every run computes afresh. retries: a shard that raised (say, a
@@ -488,8 +484,7 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
         future = client.submit(compute_shard, spec, fault_marker, key=f"shard-{spec.shard_id}",
                                pure=False, retries=2, workers=[worker] if worker else None,
                                allow_other_workers=True)
-        spec_of[future], worker_of[future] = spec, worker
-        busy[worker] = busy.get(worker, 0) + 1
+        in_flight[future] = spec, worker
         running.add(future)
 
     def feed() -> None:
@@ -500,13 +495,12 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
             return
         for worker, info in workers.items():
             slots = IN_FLIGHT_PER_THREAD * info.get("nthreads", 1)
-            while busy.get(worker, 0) < slots and len(queue):
+            while [w for _, w in in_flight.values()].count(worker) < slots and len(queue):
                 submit(queue.next_for(worker), worker)
 
     feed()
     for future in running:
-        spec = spec_of.pop(future)
-        busy[worker_of.pop(future)] -= 1
+        spec, _ = in_flight.pop(future)
         try:
             result = future.result()
         except WpnError:
