@@ -11,7 +11,10 @@ from pathlib import Path
 # eval.py, notebook kernels, Dask workers), set before JAX is imported: tests build the
 # same programs again and again (each closure or process compiles anew), and a fresh one
 # per session keeps runs independent of each other and of ~/.cache.
-_COMPILE_CACHE = tempfile.mkdtemp(prefix="wpn-jax-tests-jax-cache-")
+# pytest-xdist's workers inherit the controller's environment, so they share its cache.
+_COMPILE_CACHE = (os.environ.get("WPN_JAX_TESTS_COMPILE_CACHE")
+                  or tempfile.mkdtemp(prefix="wpn-jax-tests-jax-cache-"))
+os.environ["WPN_JAX_TESTS_COMPILE_CACHE"] = _COMPILE_CACHE
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _COMPILE_CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
 
@@ -31,7 +34,22 @@ _spec.loader.exec_module(train_script)
 
 
 def pytest_unconfigure(config):
-    shutil.rmtree(_COMPILE_CACHE, ignore_errors=True)
+    if "PYTEST_XDIST_WORKER" not in os.environ:  # the controller, after its workers
+        shutil.rmtree(_COMPILE_CACHE, ignore_errors=True)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items):
+    """Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject's addopts) a test file runs
+    on one worker, so its module fixtures are built once, and the files that use the
+    session's smoke training run share one worker, so it is trained once. That group, the
+    longest, goes first: the other worker meanwhile runs the rest."""
+    smoke_files = {item.path for item in items if "smoke_run" in item.fixturenames}
+    for item in items:
+        group = "smoke_run" if item.path in smoke_files else item.path.name
+        item.add_marker(pytest.mark.xdist_group(group))
+    if "PYTEST_XDIST_WORKER" in os.environ:  # xdist hands groups out in collection order
+        items.sort(key=lambda item: item.path not in smoke_files)
 
 
 @pytest.fixture(scope="session")
