@@ -1,16 +1,16 @@
-"""eval.py's sharded run in one process against a Dask LocalCluster, in one run.
+"""eval.py in one process against eval.py on a Dask LocalCluster, side by side.
 
-    python benchmarks/eval_workers.py                      # house64, full generalized suite
+    python benchmarks/eval_workers.py --config mixed64             # full generalized suite
     python benchmarks/eval_workers.py --workers 2 --config.eval.maps_per_size="(300,300,300,150)"
 
-Times ``wpn_jax.distributed.evaluate`` on one suite twice: every shard in this process,
-then on a LocalCluster of ``--workers`` processes (one thread each; the cluster's start
-is timed apart and included in the total), and checks that the rows are identical but
-for the timings. Both runs start without this process's caches of query sets and
-planners; JAX's compile cache on disk (``distributed.enable_compile_cache``) is shared,
-so run the script twice for warm-cache figures. Prints the CPU time of each run (the
-workers' and this process's for the cluster), i.e. how many cores were busy, and the load
-average, since the machine may be shared: quote the ratio.
+Runs ``python eval.py --config C --suite S`` twice as a user would, each in a fresh
+process: in one process, then with ``--workers N`` (a LocalCluster of N processes, one
+thread each; its start, the figures and the driver's own set building included). Checks
+that the two results.json are identical but for the timings, and prints each run's wall
+time, its CPU time (eval.py and every process it started) and so how many cores were busy,
+and the load average, since the machine may be shared: quote the ratio. Both runs use the
+JAX compile cache on disk (``distributed.enable_compile_cache``): run the script twice
+for warm-cache figures. ``--config.x=y`` overrides go to both runs.
 """
 
 from __future__ import annotations
@@ -19,21 +19,38 @@ import argparse
 import json
 import os
 import resource
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
-from wpn_jax import benchmark, checkpoint, distributed
-from wpn_jax.config import load_config, split_config_overrides
+from wpn_jax import benchmark
+from wpn_jax.config import split_config_overrides
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def _without_times(rows):
+def _children_cpu_seconds() -> float:
+    """CPU time (user + system) of this process's finished children and theirs."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _rows_without_times(out: Path) -> str:
+    rows = json.loads((out / "results.json").read_text())
     return json.dumps([{k: v for k, v in r.items() if k != "time_per_query_s"} for r in rows])
 
 
-def _cpu_seconds() -> float:
-    """CPU time (user + system) this process has used so far."""
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
+def _timed_eval(args: list[str], out: Path) -> tuple[float, float]:
+    """(wall s, CPU s) of ``python eval.py ARGS --out OUT``."""
+    began, cpu = time.perf_counter(), _children_cpu_seconds()
+    done = subprocess.run([sys.executable, str(ROOT / "eval.py"), *args, "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - began, _children_cpu_seconds() - cpu
+    if done.returncode != 0:
+        sys.exit(f"eval.py {' '.join(args)} failed:\n{done.stderr[-3000:]}")
+    return wall, cpu
 
 
 def main(argv: list[str]) -> int:
@@ -43,45 +60,28 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--suite", default="generalized", choices=benchmark.SUITES)
     parser.add_argument("--planner", action="append", help="default: the config's")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--shard-size", type=int, default=None)
     args = parser.parse_args(rest)
-    config = load_config(args.config, overrides)
-    names = args.planner or list(config.eval.planners)
-    run = distributed.RunSpec.make(config, names, [args.suite],
-                                   weights=checkpoint.WEIGHTS_DIR / config.name,
-                                   shard_size=args.shard_size)
-    shards = len(distributed.plan_shards(run))
-    distributed.clear_caches()
-    print(f"{args.config} {args.suite}: {shards} shards of <= {run.shard_size} queries, "
-          f"planners {', '.join(names)}; load average {os.getloadavg()[0]:.1f}")
-
-    began, cpu = time.perf_counter(), _cpu_seconds()
-    local = distributed.evaluate(run).rows
-    local_s, local_cpu = time.perf_counter() - began, _cpu_seconds() - cpu
-    print(f"one process: {local_s:.1f} s, CPU {local_cpu:.1f} s ({local_cpu / local_s:.2f} "
-          f"cores busy); load average {os.getloadavg()[0]:.1f}")
-
-    distributed.clear_caches()
-    began = time.perf_counter()
-    with distributed.connect(workers=args.workers) as client:
-        started_s = time.perf_counter() - began
-        cpu = _cpu_seconds()
-        spread = distributed.evaluate(run, client=client).rows
-        workers_s = time.perf_counter() - began
-        # Workers start idle: their CPU time is this run's, plus the driver's.
-        workers_cpu = sum(client.run(_cpu_seconds).values()) + _cpu_seconds() - cpu
-    print(f"{args.workers} workers: {workers_s:.1f} s (cluster start {started_s:.1f} s), CPU "
-          f"{workers_cpu:.1f} s in the workers and this process ({workers_cpu / workers_s:.2f} "
-          f"cores busy); load average {os.getloadavg()[0]:.1f}")
-
-    same = _without_times(local) == _without_times(spread)
-    print(f"\nqueries: {sum(r['queries'] for r in local if r['planner'] == names[0])}, "
-          f"rows: {len(local)}, identical but for timings: {'yes' if same else 'NO'}")
-    print("| run | wall s | x one process |\n|---|---:|---:|")
-    print(f"| one process | {local_s:.1f} | 1.00 |")
-    print(f"| {args.workers} workers | {workers_s:.1f} | {workers_s / local_s:.2f} |")
+    common = ["--config", args.config, "--suite", args.suite, *overrides,
+              *(f"--planner={p}" for p in args.planner or ())]
+    runs = {"one process": common, f"{args.workers} workers":
+            [*common, "--workers", str(args.workers)]}
+    times, rows = {}, {}
+    with tempfile.TemporaryDirectory(prefix="eval-workers-") as tmp:
+        for name, run_args in runs.items():
+            out = Path(tmp) / name.replace(" ", "-")
+            wall, cpu = times[name] = _timed_eval(run_args, out)
+            rows[name] = _rows_without_times(out)
+            print(f"{name}: {wall:.1f} s, CPU {cpu:.1f} s ({cpu / wall:.2f} cores busy); "
+                  f"load average {os.getloadavg()[0]:.1f}", flush=True)
+    same = len(set(rows.values())) == 1
+    first = next(iter(times.values()))[0]
+    print(f"\n{args.config} {args.suite}, eval.py {' '.join(common)}; results.json identical "
+          f"but for timings: {'yes' if same else 'NO'}")
+    print("| run | wall s | CPU s | x one process |\n|---|---:|---:|---:|")
+    for name, (wall, cpu) in times.items():
+        print(f"| {name} | {wall:.1f} | {cpu:.1f} | {wall / first:.2f} |")
     return 0 if same else 1
 
 
-if __name__ == "__main__":  # Dask's worker processes import this file again: guard main
+if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -5,7 +5,8 @@ Make its dataset:
 Train the CAE, the view and the map kernel (workdir runs/house64; rerun to resume) and
 export the weights eval.py uses by default:
     python train.py --config house64 --export weights/house64
-Evaluate:
+Evaluate (the classic searches, the view and map kernels, and WPN with the bag of
+eval.bag's view kernels):
     python eval.py --config house64 --suite generalized
 
 Shipped weights (weights/house64, trained 2026-12-13 on this 2-core machine, other jobs
@@ -32,5 +33,6 @@ def get_config() -> ml_collections.ConfigDict:
     # Not the paper's 8 (as mixed64): validation rollout success 0.64 (500 queries)
     # against 0.48 at 8 (930 queries) for the view kernel, 0.60 against 0.38 for the map.
     c.train.hidden_size = 32
-    c.eval.planners = CLASSIC_PLANNERS + KERNEL_PLANNERS  # weights/house64
+    # weights/house64; WPN's bag: weights/<each of eval.bag>.
+    c.eval.planners = CLASSIC_PLANNERS + KERNEL_PLANNERS + ("WPN",)
     return c

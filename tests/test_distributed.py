@@ -229,6 +229,30 @@ def test_partial_and_ablation_on_two_workers_give_the_local_rows(client):
     assert max(s.stop - s.start for s in partial_shards) <= 4
 
 
+def test_the_figures_runs_are_computed_on_the_workers_and_drawn_the_same(client, tmp_path):
+    from PIL import Image
+
+    from wpn_jax import wpn
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+
+    # WPN-view on the generalized sets (the waypoint figure) and A*+frontier robots.
+    run = _run(planner_names=("A*", "WPN-view"), suites=("generalized", "partial"),
+               weights=WEIGHTS_DIR / "house64", partial_size=16, quick_partial_maps=3,
+               quick_partial_planners=("A*+frontier",))
+    compiled = wpn.cache_size()
+    distributed.evaluate(run, client=client, progress=False, figures_dir=tmp_path / "spread")
+    # The driver compiled no waypoint loop: the workers ran what the figures draw.
+    assert wpn.cache_size() == compiled
+    distributed.evaluate(run, progress=False, figures_dir=tmp_path / "local")
+    names = sorted(p.name for p in (tmp_path / "local").glob("*.png"))
+    assert names == sorted(p.name for p in (tmp_path / "spread").glob("*.png"))
+    assert {"generalized-8x8.png", "generalized-16x16.png", "partial-16x16.png"} <= set(names)
+    for name in names:
+        here, there = (np.asarray(Image.open(tmp_path / d / name).convert("RGB"))
+                       for d in ("local", "spread"))
+        np.testing.assert_array_equal(here, there, err_msg=name)
+
+
 def test_a_sets_time_comes_from_its_warm_shards():
     # Three shards of 100, 100 and 50 queries; the first ran cold (first run of its
     # program in that process): the set's time is the warm ones' per query times 250.

@@ -210,10 +210,10 @@ def test_bagging_rule_on_hand_made_traces():
 
 
 def test_batch_equals_one_map_at_a_time(kernels):
-    # 16 maps: the loop rolls out at batch sizes 16 and 4 (only the active maps once few
+    # 64 maps: the loop rolls out at batch sizes 64 and 16 (only the active maps once few
     # are left), so this also checks that gathering and scattering them changes nothing.
-    assert wpn.batch_levels(16) == (16, 4)
-    grids, starts, goals = random_queries(7, 0.25, batch=16)
+    assert wpn.batch_levels(64) == (64, 16)
+    grids, starts, goals = random_queries(7, 0.25, batch=64)
     kernel = wpn.bag([kernels["towards"], kernels["map"]])  # one LSTM: fewer compiles
     batch = wpn.plan_batch(kernel, grids, starts, goals, max_it=3, return_masks=True)
     assert (batch.num_waypoints > 0).any() and batch.iterations > 1

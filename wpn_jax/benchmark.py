@@ -540,7 +540,8 @@ def paper_tables(rows: list[dict], missing: list[dict] = ()) -> str:
     return "\n".join(parts) + "\n"
 
 
-def _longest_solvable(query_set: QuerySet, optimal_length: np.ndarray) -> int | None:
+def longest_solvable(query_set: QuerySet, optimal_length: np.ndarray) -> int | None:
+    """The query a set's figure draws: its longest solvable one (None: none is)."""
     solvable = np.flatnonzero(query_set.connected & np.isfinite(optimal_length))
     if not solvable.size:
         return None
@@ -550,29 +551,42 @@ def _longest_solvable(query_set: QuerySet, optimal_length: np.ndarray) -> int | 
 def _repeated(query_set: QuerySet, i: int, batch: int):
     """Query ``i`` repeated ``batch`` times, a shared map kept shared: the batch shape the
     set's shards had, so that a JAX planner reuses the program compiled for them (a
-    waypoint loop takes minutes to compile)."""
+    waypoint loop takes seconds to compile)."""
     grids = query_set.grids if query_set.grids.ndim == 2 else query_set.grids[[i] * batch]
     return grids, query_set.starts[[i] * batch], query_set.goals[[i] * batch]
 
 
-def save_query_figure(query_set: QuerySet, planner_names, optimal_length: np.ndarray,
-                      path: Path, waypoint_planner=None) -> None:
-    """The set's longest solvable query, as the paper's Figure 1: ``waypoint_planner``
-    (``(name, global kernel, max_it, batch)``; ``batch``: its shards' batch size) with its
-    waypoints and the cells its A* calls searched, beside A*'s path and searched cells;
-    with no waypoint planner (None), every search planner's."""
-    i = _longest_solvable(query_set, optimal_length)
-    if i is None:
-        return
+def waypoint_figure_run(query_set: QuerySet, i: int, kernel, max_it: int, batch: int):
+    """A waypoint planner (``kernel``, ``max_it``) on query ``i``, ``batch`` copies of it
+    (the shards' batch size), with the masks of the cells its A* calls searched: the
+    ``wpn.WpnResult`` of that one query."""
+    from wpn_jax import wpn
+
+    found = wpn.plan_batch(kernel, *_repeated(query_set, i, batch), max_it=max_it,
+                           return_masks=True)
+    return dataclasses.replace(found, **{f.name: getattr(found, f.name)[:1]
+                                         for f in dataclasses.fields(found)
+                                         if isinstance(getattr(found, f.name), np.ndarray)})
+
+
+def partial_figure_run(query_set: QuerySet, i: int, plan_fn, options, batch: int = 1):
+    """A robot of the partial suite driven by ``plan_fn`` on query ``i``, ``batch`` copies
+    (the shards' batch size, whose programs are compiled), the first one's frames kept."""
+    return partial.run(*_repeated(query_set, i, batch), plan_fn, partial_config(options),
+                       record=0)
+
+
+def save_query_figure(query_set: QuerySet, i: int, planner_names, path: Path,
+                      waypoint=None) -> None:
+    """Query ``i`` of the set, as the paper's Figure 1: ``waypoint`` (``(name, found)``:
+    a waypoint planner's :func:`waypoint_figure_run`) with its waypoints and the cells its
+    A* calls searched, beside A*'s path and searched cells; with no waypoint planner
+    (None), every search planner's."""
     grid = query_set.grids if query_set.grids.ndim == 2 else query_set.grids[i]
     start, goal = query_set.starts[i], query_set.goals[i]
     panels = {}
-    if waypoint_planner is not None:
-        from wpn_jax import wpn
-
-        name, kernel, max_it, batch = waypoint_planner
-        found = wpn.plan_batch(kernel, *_repeated(query_set, i, batch), max_it=max_it,
-                               return_masks=True)
+    if waypoint is not None:
+        name, found = waypoint
         search = 100.0 * found.expanded[0] / grid.size
         panels[f"{name}: length {found.length[0]:.1f}, search {search:.1f}%"] = \
             viz.wpn_panel(found, 0)
@@ -589,17 +603,11 @@ def save_query_figure(query_set: QuerySet, planner_names, optimal_length: np.nda
                           suptitle=f"{query_set.suite} {query_set.name}, query {i}")
 
 
-def save_partial_figure(query_set: QuerySet, name: str, plan_fn, options, path: Path,
-                        batch: int = 1) -> None:
-    """One robot of the partial suite (its longest optimal query) driven by ``plan_fn``,
-    frame by frame (the paper's Figure 7); ``batch`` copies of it run (the shards' batch
-    size, whose programs are compiled), the first is drawn."""
-    optimal = partial.optimal_lengths(query_set.grids, query_set.starts, query_set.goals)
-    i = _longest_solvable(query_set, optimal)
-    if i is None:
-        return
+def save_partial_figure(query_set: QuerySet, i: int, name: str, one, options,
+                        path: Path) -> None:
+    """Robot ``i`` of the partial suite frame by frame (the paper's Figure 7): ``one``, its
+    :func:`partial_figure_run` with planner ``name``."""
     config = partial_config(options)
-    one = partial.run(*_repeated(query_set, i, batch), plan_fn, config, record=0)
     viz.save_partial_frames(path, query_set.grids[i], query_set.starts[i], query_set.goals[i],
                             one.frames, title=f"{name} on a partial {query_set.name} map "
                             f"(sensor range {config.sensor.max_range:g}), query {i}: "

@@ -409,6 +409,7 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
             store.save(spec, result)
         results[spec.shard_id] = result  # by id: a shard computed twice counts once
 
+    owners = {}
     with tqdm(total=len(specs), initial=len(loaded), desc="shards", unit="shard",
               disable=not progress) as bar:
         if client is None:
@@ -417,10 +418,10 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
                 finished(spec, compute_shard(spec, fault_marker))
                 bar.update()
         else:
-            _run_on_client(client, todo, fault_marker, finished, bar)
+            owners = _run_on_client(client, todo, fault_marker, finished, bar)
     computed = [spec.shard_id for spec in todo]
-    return Evaluation(gather_rows(run, specs, results, figures_dir), computed, loaded,
-                      missing(run))
+    return Evaluation(gather_rows(run, specs, results, figures_dir, client, owners),
+                      computed, loaded, missing(run))
 
 
 class ShardQueue:
@@ -468,9 +469,10 @@ IN_FLIGHT_PER_THREAD = 2
 
 
 def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callable,
-                   bar) -> None:
+                   bar) -> dict:
     """Compute ``todo`` on the client's workers, handing each worker shards from
-    :class:`ShardQueue` as it finishes others."""
+    :class:`ShardQueue` as it finishes others; the workers each (suite, set, planner) was
+    handed to."""
     from distributed import as_completed
 
     queue = ShardQueue(todo)
@@ -514,18 +516,21 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
         bar.set_postfix_str(f"{spec.suite} {spec.maps} {spec.planner}")
         bar.update()
         feed()
+    return queue.owners
 
 
 def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
-                figures_dir: Path | None = None) -> list[dict]:
+                figures_dir: Path | None = None, client=None,
+                owners: dict | None = None) -> list[dict]:
     """One row per (suite, set, planner of the suite that has its weights) from the
     shards' per-query results; the A* shards give the optimum of sets without one. Checks
     that every query of every set was computed exactly once. With ``figures_dir``, the
-    figures of every set (:func:`save_figures`)."""
+    figures of every set (:func:`save_figures`; ``client`` and ``owners``: where the shards
+    ran, to compute the figures' runs there)."""
     groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
     for spec in specs:
         groups.setdefault((spec.suite, spec.maps, spec.planner), []).append(spec)
-    rows = []
+    rows, drawings = [], []
     for suite in run.suites:
         for query_set in suite_sets(suite, run.eval_config, run.quick).values():
             names = list(dict.fromkeys(s.planner for s in specs
@@ -537,39 +542,90 @@ def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
             mine = [benchmark.summarise(query_set, name, outputs[name], optimal)
                     for name in run.suite_planners(suite) if name in outputs]
             rows += mine
-            if figures_dir is not None:
-                batches = {name: max(s.padded for s in groups[(suite, query_set.name, name)])
-                           for name in names}
-                save_figures(run, query_set, mine, optimal, Path(figures_dir), batches)
+            batches = {name: max(s.padded for s in groups[(suite, query_set.name, name)])
+                       for name in names}
+            drawings.append(Drawing(query_set, mine, optimal, batches))
+    if figures_dir is not None:
+        save_figures(run, drawings, Path(figures_dir), client, owners)
     return rows
 
 
-def save_figures(run: RunSpec, query_set: benchmark.QuerySet, rows: list[dict], optimal,
-                 figures_dir: Path, batches: dict[str, int]) -> None:
-    """``<suite>-<set>.png``: the first waypoint planner of the run that has weights
-    beside the search planners on the set's longest query (the paper's Figure 1; on
-    partial maps, that robot frame by frame, or A*+frontier's); ``pareto-<suite>-<set>.png``:
-    search % against path excess % of every planner (the Pareto view). ``batches``: each
-    planner's shard batch size (the figures' runs reuse those compiled programs)."""
+@dataclasses.dataclass(frozen=True)
+class Drawing:
+    """What a set's figures show: its rows, its optimal lengths and each planner's shard
+    batch size (the figures' runs reuse those compiled programs)."""
+
+    query_set: benchmark.QuerySet
+    rows: list[dict]
+    optimal: np.ndarray
+    batches: dict[str, int]
+
+    def drawn(self) -> tuple[str, int] | None:
+        """(planner, query) of the run drawn beside the searches: the first waypoint
+        planner of the rows (on partial maps, else A*+frontier) on the longest solvable
+        query; None when there is none."""
+        names = [r["planner"] for r in self.rows]
+        planner = next((n for n in benchmark.WPN_PLANNERS if n in names), None)
+        if self.query_set.suite == "partial" and planner is None and "A*+frontier" in names:
+            planner = "A*+frontier"
+        i = benchmark.longest_solvable(self.query_set, self.optimal)
+        return None if planner is None or i is None else (planner, i)
+
+
+def figure_run(run: RunSpec, suite: str, maps: str, planner: str, i: int, batch: int):
+    """The run a set's figure draws: waypoint ``planner`` (or, on partial maps, that
+    robot) on query ``i``, ``batch`` copies: the shape of its shards, so that the program
+    they compiled serves (the waypoint loops are compiled per process)."""
+    enable_compile_cache()
+    queries = query_set(suite, maps, run.eval_config, run.quick)
+    if suite == "partial":
+        return benchmark.partial_figure_run(queries, i, _partial_plan_fn(planner, run),
+                                            run.eval(), batch)
+    kernel, max_it = planners.waypoint_kernel(planner, kernels(run), run.eval())
+    return benchmark.waypoint_figure_run(queries, i, kernel, max_it, batch)
+
+
+def save_figures(run: RunSpec, drawings: list[Drawing], figures_dir: Path, client=None,
+                 owners: dict | None = None) -> None:
+    """Per set, ``<suite>-<set>.png``: the first waypoint planner of the run that has
+    weights beside the search planners on the set's longest query (the paper's Figure 1;
+    on partial maps, that robot frame by frame, or A*+frontier's); and
+    ``pareto-<suite>-<set>.png``: search % against path excess % of every planner (the
+    Pareto view). The drawn runs are computed on the Dask ``client``'s workers when given,
+    each on a worker that ran the planner's shards of the set (``owners``: (suite, set,
+    planner) -> workers), all at once, else in this process."""
     figures_dir.mkdir(parents=True, exist_ok=True)
-    stem = f"{query_set.suite}-{query_set.name}"
-    names = [r["planner"] for r in rows]
-    waypoint = next((n for n in benchmark.WPN_PLANNERS if n in names), None)
-    config = run.eval()
-    if query_set.suite == "partial":
-        robot = waypoint or ("A*+frontier" if "A*+frontier" in names else None)
-        if robot is not None:
-            benchmark.save_partial_figure(query_set, robot, _partial_plan_fn(robot, run),
-                                          config, figures_dir / f"{stem}.png", batches[robot])
-    else:
-        drawn = (None if waypoint is None else
-                 (waypoint, *planners.waypoint_kernel(waypoint, kernels(run), config),
-                  batches[waypoint]))
-        benchmark.save_query_figure(query_set, names, optimal, figures_dir / f"{stem}.png",
-                                    drawn)
-    benchmark.save_tradeoff_figure(rows, figures_dir / f"pareto-{stem}.png",
-                                   f"{query_set.suite} {query_set.name}: search against "
-                                   "path excess")
+    owners = owners or {}
+    runs = {}  # id(drawing) -> (planner, its figure_run or the future of it)
+    for d in drawings:
+        drawn = d.drawn()
+        if drawn is None:
+            continue
+        planner, i = drawn
+        args = (run, d.query_set.suite, d.query_set.name, planner, i, d.batches[planner])
+        if client is None:
+            runs[id(d)] = planner, figure_run(*args)
+        else:  # "" owns the shards handed out before any worker was known
+            where = sorted(w for w in owners.get(args[1:4], ()) if w)
+            runs[id(d)] = planner, client.submit(figure_run, *args, pure=False, retries=2,
+                                                 workers=where or None,
+                                                 allow_other_workers=True)
+    for d in drawings:
+        query_set, stem = d.query_set, f"{d.query_set.suite}-{d.query_set.name}"
+        planner, found = runs.get(id(d), (None, None))
+        if client is not None and found is not None:
+            found = found.result()
+        i = benchmark.longest_solvable(query_set, d.optimal)
+        if query_set.suite != "partial" and i is not None:
+            benchmark.save_query_figure(query_set, i, [r["planner"] for r in d.rows],
+                                        figures_dir / f"{stem}.png",
+                                        None if found is None else (planner, found))
+        elif found is not None:
+            benchmark.save_partial_figure(query_set, i, planner, found, run.eval(),
+                                          figures_dir / f"{stem}.png")
+        benchmark.save_tradeoff_figure(d.rows, figures_dir / f"pareto-{stem}.png",
+                                       f"{query_set.suite} {query_set.name}: search against "
+                                       "path excess")
 
 
 def _concatenate(query_set, specs: list[ShardSpec], results: dict) -> planners.PlannerOutput:

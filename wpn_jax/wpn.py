@@ -248,15 +248,22 @@ def _move_counts(path, path_len):
     return (valid & ~diagonal).sum(axis=1), diagonal.sum(axis=1)
 
 
+# The smallest batch a level rolls out. Why not 4: on 250 64x64 maps the levels down to
+# 4 ran WPN in 0.13-0.18 s against 0.19 s down to 16, and each level costs 2-4 s of
+# compiling per shape (60 maps: 7.7 s with levels 60, 15, 4; 3.6 s with 60 alone).
+SMALLEST_LEVEL = 16
+
+
 def batch_levels(num_maps: int) -> tuple[int, ...]:
-    """Batch sizes the kernels roll out at: the whole batch, then quarters down to 4.
+    """Batch sizes the kernels roll out at: the whole batch, then quarters down to
+    SMALLEST_LEVEL.
 
     Most maps finish in a few iterations while a few need many; rolling out only the
     active maps (gathered into the smallest level that holds them) saves most of the ray
     casts of the long tail. Each level is one more branch to compile.
     """
     sizes = [num_maps]
-    while math.ceil(sizes[-1] / 4) >= 4:
+    while math.ceil(sizes[-1] / 4) >= SMALLEST_LEVEL:
         sizes.append(math.ceil(sizes[-1] / 4))
     return tuple(sizes)
 
