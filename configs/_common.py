@@ -84,6 +84,10 @@ def eval_config() -> ml_collections.ConfigDict:
     # waypoint loop takes 1-3 minutes per shape on 2 loaded cores (measured), the whole
     # budget of --quick. The ablation runs on the generalized quick set of the smallest
     # size (None), whose maps and shapes the view and map planners have compiled for.
+    # The full-map suites the waypoint planners run in under --quick: each map shape
+    # compiles the waypoint loop again (2-5 s on 2 cores), and HouseExpo, the real map and
+    # the large maps are a shape each (with them, WPN made a cold quick run 1.5x longer).
+    c.quick_waypoint_suites = ("generalized",)
     c.quick_partial_maps = 8
     c.quick_partial_planners = ("A*-optimistic", "A*+frontier")
     c.quick_ablation_size = None

@@ -117,6 +117,22 @@ def test_quick_runs_the_smallest_and_largest_generalized_sizes_or_those_named():
         benchmark.generalized_counts(config, quick=True)
 
 
+def test_quick_runs_the_waypoint_planners_on_the_generalized_suite_only():
+    config = load_config("house64").eval
+    names = ("A*", "view", "WPN", "WPN-view", "bagging", "A*+frontier")
+    full = ("A*", "view", "WPN", "WPN-view", "bagging")  # the partial-map planner left out
+    assert benchmark.suite_planners("generalized", config, names, quick=True) == full
+    for suite in ("houseexpo", "realworld", "large"):
+        assert benchmark.suite_planners(suite, config, names) == full
+        assert benchmark.suite_planners(suite, config, names, quick=True) == (
+            "A*", "view", "bagging")
+    config.quick_waypoint_suites = ("large",)
+    assert benchmark.suite_planners("large", config, names, quick=True) == full
+    assert "WPN" not in benchmark.suite_planners("generalized", config, names, quick=True)
+    # The default config, house64, evaluates WPN.
+    assert "WPN" in config.planners
+
+
 def test_paper_comparison_puts_the_paper_beside_ours():
     row = {"suite": "generalized", "maps": "64x64", "planner": "A*", "success_rate": 97.0,
            "path_excess_pct": 0.0, "search_pct": 9.0, "time_per_query_s": 1e-4}

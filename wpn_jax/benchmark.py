@@ -228,11 +228,15 @@ def ablation_set(config, quick: bool = False) -> QuerySet:
 
 def suite_planners(suite: str, config, names, quick: bool = False) -> tuple[str, ...]:
     """The planners of ``suite``: ``names`` (the run's, but the partial-map ones) on the
-    full-map suites; A* (on the full map: the optimum) and ``partial_planners`` on partial
-    maps; A* and ``ablation_planners`` in the ablation (``quick_*`` for ``quick``).
-    Unknown names are a ValueError naming the field."""
+    full-map suites (for ``quick``, the waypoint planners only on ``quick_waypoint_suites``);
+    A* (on the full map: the optimum) and ``partial_planners`` on partial maps; A* and
+    ``ablation_planners`` in the ablation (``quick_*`` for ``quick``). Unknown names are a
+    ValueError naming the field."""
     if suite not in ("partial", "ablation"):
-        return tuple(n for n in names if n not in partial.PLANNERS)
+        left_out = set(partial.PLANNERS)
+        if quick and suite not in config.quick_waypoint_suites:
+            left_out |= set(WPN_PLANNERS)
+        return tuple(n for n in names if n not in left_out)
     field = ("quick_" if quick else "") + f"{suite}_planners"
     chosen = config[field]
     allowed = ((*partial.PLANNERS, *WPN_PLANNERS) if suite == "partial"

@@ -1,0 +1,84 @@
+"""The README's main command, ``python eval.py --quick``, cold, on revisions side by side.
+
+    python benchmarks/quick_cold.py                          # HEAD~1 and HEAD, twice each
+    python benchmarks/quick_cold.py --rev 99e27b9 --rev HEAD --runs 3
+
+Each revision is cloned from this repository into a temporary folder; each run starts
+as a fresh clone does: no ``__pycache__`` (so numba compiles its searches again), no
+results, an empty JAX compile cache. Runs alternate between the revisions (the machine
+may be shared: compare within one run of this script) and the table gives each one's
+wall times, the load average before each, and the ratio of means to the first revision.
+Target (issue 7): under 60 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _clone(rev: str, where: Path) -> str:
+    """Clone this repository at ``rev`` into ``where``; its short commit id."""
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(where)], check=True)
+    subprocess.run(["git", "-C", str(where), "checkout", "-q", rev], check=True)
+    return subprocess.run(["git", "-C", str(where), "rev-parse", "--short", "HEAD"],
+                          check=True, capture_output=True, text=True).stdout.strip()
+
+
+def _cold_quick(clone: Path) -> float:
+    """Wall seconds of ``python eval.py --quick`` in ``clone``, started cold."""
+    for cache in clone.rglob("__pycache__"):
+        shutil.rmtree(cache, ignore_errors=True)
+    shutil.rmtree(clone / "results", ignore_errors=True)
+    with tempfile.TemporaryDirectory(prefix="jax-cache-") as jax_cache:
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        # The clone's package, not an installed one (an editable install points elsewhere).
+        env.update(JAX_COMPILATION_CACHE_DIR=jax_cache, PYTHONPATH=str(clone))
+        began = time.perf_counter()
+        done = subprocess.run([sys.executable, "eval.py", "--quick"], cwd=clone, env=env,
+                              capture_output=True, text=True)
+        seconds = time.perf_counter() - began
+    if done.returncode != 0:
+        sys.exit(f"eval.py --quick failed in {clone}:\n{done.stderr[-3000:]}")
+    return seconds
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rev", action="append", help="revision (repeatable); default: "
+                        "HEAD~1 and HEAD")
+    parser.add_argument("--runs", type=int, default=2, help="runs per revision")
+    args = parser.parse_args(argv)
+    revs = args.rev or ["HEAD~1", "HEAD"]
+    with tempfile.TemporaryDirectory(prefix="quick-cold-") as tmp:
+        clones = {rev: Path(tmp) / f"clone{i}" for i, rev in enumerate(revs)}
+        names = {rev: _clone(rev, clones[rev]) for rev in revs}
+        times = {rev: [] for rev in revs}
+        loads = {rev: [] for rev in revs}
+        for run in range(args.runs):
+            for rev in revs:
+                loads[rev].append(os.getloadavg()[0])
+                times[rev].append(_cold_quick(clones[rev]))
+                print(f"run {run + 1}, {rev} ({names[rev]}): {times[rev][-1]:.1f} s",
+                      flush=True)
+    first = sum(times[revs[0]]) / len(times[revs[0]])
+    print(f"\n| revision | wall s per run | load average before | mean s | x {revs[0]} |")
+    print("|---|---|---|---:|---:|")
+    for rev in revs:
+        mean = sum(times[rev]) / len(times[rev])
+        print(f"| {rev} ({names[rev]}) | {', '.join(f'{t:.1f}' for t in times[rev])} | "
+              f"{', '.join(f'{x:.1f}' for x in loads[rev])} | {mean:.1f} | "
+              f"{mean / first:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
