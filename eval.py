@@ -3,6 +3,7 @@
     python eval.py --quick                       # a small version of every suite
     python eval.py --config house64 --suite generalized --out results/house64
     python eval.py --config house64 --workers 2          # on a 2-process Dask LocalCluster
+    python eval.py --config house64 --workers 1 --threads-per-worker 2
     python eval.py --config house64 --scheduler tcp://HOST:8786 --resume
     python eval.py --config mixed64 --suite generalized --report RESULTS.md
 
@@ -60,6 +61,8 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     where.add_argument("--scheduler", default=None,
                        help="run the shards on the Dask scheduler at this address "
                             "(tcp://HOST:PORT)")
+    parser.add_argument("--threads-per-worker", type=int, default=1,
+                        help="threads of each --workers process (default 1)")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the finished shards in OUT/shards (of the same run)")
     parser.add_argument("--report", type=Path, default=None,
@@ -140,6 +143,8 @@ def main(argv: list[str]) -> int:
         weights = args.weights or checkpoint.WEIGHTS_DIR / config.name
         if args.workers is not None and args.workers < 1:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
+        if args.threads_per_worker != 1 and args.workers is None:
+            raise ValueError("--threads-per-worker is for the processes of --workers N")
         suites = args.suite or list(benchmark.SUITES)
         run = distributed.RunSpec.make(config, names, suites, quick=args.quick,
                                        weights=weights, shard_size=args.shard_size)
@@ -168,14 +173,16 @@ def main(argv: list[str]) -> int:
         if args.workers is None and args.scheduler is None:
             result = distributed.evaluate(run, store=store, figures_dir=out / "figures")
         else:
-            with distributed.connect(args.scheduler, args.workers) as client:
+            with distributed.connect(args.scheduler, args.workers,
+                                     args.threads_per_worker) as client:
                 result = distributed.evaluate(run, client=client, store=store,
                                               figures_dir=out / "figures")
     except WpnError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
     seconds = time.perf_counter() - began
-    where = (f"{args.workers} LocalCluster workers" if args.workers else
+    where = (f"{args.workers} LocalCluster workers of {args.threads_per_worker} threads"
+             if args.workers else
              f"the Dask scheduler at {args.scheduler}" if args.scheduler else "one process")
     header = (f"# Results: config {config.name}{' (quick)' if args.quick else ''}\n\n"
               f"Command: `python eval.py {' '.join(argv)}`; {seconds:.1f} s on {where}; "

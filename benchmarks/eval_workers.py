@@ -4,8 +4,9 @@
     python benchmarks/eval_workers.py --workers 2 --config.eval.maps_per_size="(300,300,300,150)"
 
 Runs ``python eval.py --config C --suite S`` twice as a user would, each in a fresh
-process: in one process, then with ``--workers N`` (a LocalCluster of N processes, one
-thread each; its start, the figures and the driver's own set building included). Checks
+process: in one process, then with ``--workers N`` (a LocalCluster of N processes,
+``--threads-per-worker`` threads each, default 1; its start, the figures and the driver's
+own set building included). Checks
 that the two results.json are identical but for the timings, and prints each run's wall
 time, its CPU time (eval.py and every process it started) and so how many cores were busy,
 and the load average, since the machine may be shared: quote the ratio. Both runs use the
@@ -60,11 +61,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--suite", default="generalized", choices=benchmark.SUITES)
     parser.add_argument("--planner", action="append", help="default: the config's")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--threads-per-worker", type=int, default=1)
     args = parser.parse_args(rest)
     common = ["--config", args.config, "--suite", args.suite, *overrides,
               *(f"--planner={p}" for p in args.planner or ())]
-    runs = {"one process": common, f"{args.workers} workers":
-            [*common, "--workers", str(args.workers)]}
+    spread = (f"{args.workers} workers" if args.threads_per_worker == 1 else
+              f"{args.workers} workers of {args.threads_per_worker} threads")
+    runs = {"one process": common, spread: [*common, "--workers", str(args.workers),
+                                            "--threads-per-worker", str(args.threads_per_worker)]}
     times, rows = {}, {}
     with tempfile.TemporaryDirectory(prefix="eval-workers-") as tmp:
         for name, run_args in runs.items():

@@ -253,6 +253,21 @@ def test_the_figures_runs_are_computed_on_the_workers_and_drawn_the_same(client,
         np.testing.assert_array_equal(here, there, err_msg=name)
 
 
+def test_a_worker_of_two_threads_gives_the_local_rows():
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+
+    # Its two threads get shards of different programs; waypoint loops (host callbacks)
+    # run one at a time in the process (two at once hung a 2-thread XLA pool).
+    run = _run(planner_names=("A*", "GBFS", "WPN-view"), suites=("generalized", "large"),
+               weights=WEIGHTS_DIR / "house64")
+    local = distributed.evaluate(run, progress=False)
+    with distributed.connect(workers=1, threads_per_worker=2) as client:
+        assert list(client.nthreads().values()) == [2]
+        spread = distributed.evaluate(run, client=client, progress=False)
+    assert _without_times(spread.rows) == _without_times(local.rows)
+    assert {r["planner"] for r in local.rows} == {"A*", "GBFS", "WPN-view"}
+
+
 def test_a_sets_time_comes_from_its_warm_shards():
     # Three shards of 100, 100 and 50 queries; the first ran cold (first run of its
     # program in that process): the set's time is the warm ones' per query times 250.

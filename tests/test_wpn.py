@@ -4,6 +4,8 @@ the waypoint sequence is known, the bagging rule on hand-made traces."""
 
 import heapq
 import math
+import subprocess
+import sys
 
 import hypothesis.strategies as st
 import jax
@@ -228,6 +230,47 @@ def test_batch_equals_one_map_at_a_time(kernels):
         np.testing.assert_array_equal(one.expanded_mask[0], batch.expanded_mask[i])
         assert one.expanded[0] == batch.expanded_mask[i].sum() == batch.expanded[i]
         assert one.generated[0] == batch.generated[i]
+
+
+# Three threads each running waypoint loops on 250 64x64 maps, 60 times. Without
+# wpn._ONE_LOOP_AT_A_TIME this hangs (every thread of XLA's CPU pool in an A* callback, each
+# waiting for a copy queued on the pool), first seen on a Dask worker of 2 threads on 2
+# cores. Each thread's results must equal the sequential ones.
+THREADS = """
+import sys, threading, time
+import numpy as np
+from wpn_jax import rollout, wpn
+kernel = wpn.step_kernel(rollout.towards_goal_step)
+def queries(seed):
+    rng = np.random.default_rng(seed)
+    grids = rng.random((250, 64, 64)) < 0.25
+    grids[:, 0, 0] = grids[:, -1, -1] = False
+    return grids, np.zeros((250, 2), np.int64), np.full((250, 2), 63, np.int64)
+def lengths(q):
+    return wpn.plan_batch(kernel, *q, max_it=3, return_paths=False).length
+sets = [queries(1), queries(2), queries(3)]
+expected = [lengths(q) for q in sets]
+wrong = []
+def work(q, want):
+    for _ in range(60):
+        if not np.array_equal(lengths(q), want):
+            wrong.append(1)
+threads = [threading.Thread(target=work, args=a, daemon=True) for a in zip(sets, expected)]
+for t in threads:
+    t.start()
+deadline = time.monotonic() + 90
+for t in threads:
+    t.join(timeout=max(0.0, deadline - time.monotonic()))
+print("hung" if any(t.is_alive() for t in threads) else f"done, {len(wrong)} wrong")
+sys.stdout.flush()
+"""
+
+
+def test_threads_running_waypoint_loops_at_once_finish():
+    done = subprocess.run([sys.executable, "-c", THREADS], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "done, 0 wrong", done.stdout
 
 
 def test_compiles_once_per_shape(kernels):

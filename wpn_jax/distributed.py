@@ -428,10 +428,11 @@ class ShardQueue:
     """The shards left to hand out, by program: a (suite, set, planner) group shares one
     compiled program, and on a worker the first shard of a group pays for compiling or
     loading it (the waypoint loops, whose A* is a host callback, never reach JAX's disk
-    cache: every process compiles them, ~10 s a shape). So a worker gets more of the
+    cache: every process compiles them, ~4-8 s a shape). So a worker gets more of the
     groups it has started, then the next group nobody has, then half of the group with
     the most shards left: each program is built on as few workers as keep all of them
-    busy."""
+    busy. A "worker" here is any hashable name: ``_run_on_client`` uses one per worker
+    thread, so that two threads of a process do not both compile one program at once."""
 
     def __init__(self, specs: Iterable[ShardSpec]):
         self.groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
@@ -475,30 +476,35 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
     handed to."""
     from distributed import as_completed
 
-    queue = ShardQueue(todo)
+    queue = ShardQueue(todo)  # its workers: (worker address, thread number)
     running = as_completed()
-    in_flight: dict = {}  # future -> (its shard, the worker it was handed to)
+    in_flight: dict = {}  # future -> (its shard, the worker thread it was handed to)
 
-    def submit(spec: ShardSpec, worker: str | None) -> None:
+    def submit(thread: tuple[str, int]) -> None:
+        spec, worker = queue.next_for(thread), thread[0]
         # pure=False: every run computes afresh. retries: a shard that raised (say, a
         # worker out of memory) runs again. allow_other_workers: if that worker dies, Dask
         # reschedules its shards on another.
         future = client.submit(compute_shard, spec, fault_marker, key=f"shard-{spec.shard_id}",
                                pure=False, retries=2, workers=[worker] if worker else None,
                                allow_other_workers=True)
-        in_flight[future] = spec, worker
+        in_flight[future] = spec, thread
         running.add(future)
 
     def feed() -> None:
         workers = client.scheduler_info().get("workers", {})
         if not workers:  # none yet (SLURM jobs queued, say): Dask places them as they come
             while len(queue):
-                submit(queue.next_for(""), None)
+                submit(("", 0))
             return
-        for worker, info in workers.items():
-            slots = IN_FLIGHT_PER_THREAD * info.get("nthreads", 1)
-            while [w for _, w in in_flight.values()].count(worker) < slots and len(queue):
-                submit(queue.next_for(worker), worker)
+        # A worker runs its tasks in the order they came: hand its threads one shard each
+        # in turn, so that its threads start on different programs.
+        threads = [(w, t) for w, info in workers.items() for t in range(info.get("nthreads", 1))]
+        for _ in range(IN_FLIGHT_PER_THREAD):
+            for thread in threads:
+                held = [t for _, t in in_flight.values()].count(thread)
+                if held < IN_FLIGHT_PER_THREAD and len(queue):
+                    submit(thread)
 
     feed()
     for future in running:
@@ -516,7 +522,7 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
         bar.set_postfix_str(f"{spec.suite} {spec.maps} {spec.planner}")
         bar.update()
         feed()
-    return queue.owners
+    return {key: {worker for worker, _ in threads} for key, threads in queue.owners.items()}
 
 
 def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
@@ -659,11 +665,12 @@ def _set_seconds(specs, parts) -> float:
 
 
 @contextlib.contextmanager
-def connect(scheduler: str | None = None, workers: int | None = None):
+def connect(scheduler: str | None = None, workers: int | None = None,
+            threads_per_worker: int = 1):
     """A Dask client (a context manager): on the scheduler at ``scheduler``
     (``tcp://HOST:PORT``; one that does not answer within CONNECT_TIMEOUT_S is a
     DistributedError naming it), or on a new LocalCluster of ``workers`` processes with
-    one thread each, closed on exit."""
+    ``threads_per_worker`` threads each, closed on exit."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -686,7 +693,11 @@ def connect(scheduler: str | None = None, workers: int | None = None):
         raise DistributedError(f"workers must be a positive integer, got {workers!r}")
     # Logs at ERROR only: closing under load makes Dask log lost connections at INFO /
     # WARNING with tracebacks that are no failure.
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+    if (isinstance(threads_per_worker, bool) or not isinstance(threads_per_worker, int)
+            or threads_per_worker < 1):
+        raise DistributedError(f"threads per worker must be a positive integer, got "
+                               f"{threads_per_worker!r}")
+    with LocalCluster(n_workers=workers, threads_per_worker=threads_per_worker, processes=True,
                       dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
         yield client

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 import time
 from typing import Any
 
@@ -344,6 +345,12 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
 
 
 _loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints"))
+# Waypoint loops run one at a time in a process. Why: XLA's CPU pool runs a loop's A*
+# callback on one of its threads, and the callback's first step, a copy of its arguments,
+# is queued on that pool too; as many loops at once as the pool has threads (seen: two
+# threads of a Dask worker on 2 cores) can hold every thread in a callback, each waiting
+# for its copy, forever. Compiling stays outside the lock, so it still overlaps.
+_ONE_LOOP_AT_A_TIME = threading.Lock()
 _traces = jax.jit(_member_traces, static_argnames=("max_steps",))
 
 
@@ -436,9 +443,10 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_it
     _precompile(kernel, grids, starts, goals, known, max_it, max_waypoints)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
-    state = _loop(kernel.groups, latents, grids, starts, goals, known, max_it=max_it,
-                  max_waypoints=max_waypoints)
-    state = jax.tree.map(np.asarray, state)
+    with _ONE_LOOP_AT_A_TIME:
+        state = _loop(kernel.groups, latents, grids, starts, goals, known, max_it=max_it,
+                      max_waypoints=max_waypoints)
+        state = jax.tree.map(np.asarray, state)
     final = astar.plan_batch(grids, state.cur, goals, max_path_len=h * w if return_paths else 0,
                              return_masks=True)
     emask, gmask = state.expanded | final.expanded_mask, state.generated | final.generated_mask
