@@ -181,8 +181,8 @@ def main(argv: list[str]) -> int:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
     seconds = time.perf_counter() - began
-    where = (f"{args.workers} LocalCluster workers of {args.threads_per_worker} threads"
-             if args.workers else
+    threads = f" of {args.threads_per_worker} threads" if args.threads_per_worker > 1 else ""
+    where = (f"{args.workers} LocalCluster workers{threads}" if args.workers else
              f"the Dask scheduler at {args.scheduler}" if args.scheduler else "one process")
     header = (f"# Results: config {config.name}{' (quick)' if args.quick else ''}\n\n"
               f"Command: `python eval.py {' '.join(argv)}`; {seconds:.1f} s on {where}; "

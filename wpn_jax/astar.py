@@ -496,6 +496,9 @@ def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
 
     An inactive query (``active`` False) is skipped. A bad active query raises
     PlanningInputError on the host, which surfaces as a runtime error of the computation.
+    Run programs that call it one at a time per process (``wpn.plan_batch`` does): each
+    holds a thread of XLA's CPU pool in the callback while its arguments are copied on
+    that pool, so as many at once as the pool has threads can hang.
     """
     grid = jnp.asarray(grid, jnp.bool_)
     start, goal = jnp.asarray(start, jnp.int32), jnp.asarray(goal, jnp.int32)
