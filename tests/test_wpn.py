@@ -233,9 +233,9 @@ def test_batch_equals_one_map_at_a_time(kernels):
 
 
 # Three threads each running waypoint loops on 250 64x64 maps, 60 times. Without
-# wpn._ONE_LOOP_AT_A_TIME this hangs (every thread of XLA's CPU pool in an A* callback, each
-# waiting for a copy queued on the pool), first seen on a Dask worker of 2 threads on 2
-# cores. Each thread's results must equal the sequential ones.
+# astar.CALLBACK_PROGRAM_LOCK this hangs (every thread of XLA's CPU pool in an A*
+# callback, each waiting for a copy queued on the pool), first seen on a Dask worker of 2
+# threads on 2 cores. Each thread's results must equal the sequential ones.
 THREADS = """
 import sys, threading, time
 import numpy as np

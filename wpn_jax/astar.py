@@ -488,6 +488,15 @@ class CallbackResult(NamedTuple):
     path_len: jax.Array  # () int32
 
 
+# Hold this while running (dispatching and waiting for) a program that calls
+# plan_callback: such programs run one at a time in a process. Why: XLA's CPU pool runs
+# the callback on one of its threads, and the callback's first step, a copy of its
+# arguments, is queued on that pool too; as many such programs at once as the pool has
+# threads (seen: two threads of a Dask worker on 2 cores) can hold every thread in a
+# callback, each waiting for its copy, forever. Compile them outside it.
+CALLBACK_PROGRAM_LOCK = threading.Lock()
+
+
 def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
                   diagonal_cost: float = math.sqrt(2), corner_cutting: bool = False,
                   weight: float = 1.0, greedy: bool = False,
@@ -496,9 +505,8 @@ def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
 
     An inactive query (``active`` False) is skipped. A bad active query raises
     PlanningInputError on the host, which surfaces as a runtime error of the computation.
-    Run programs that call it one at a time per process (``wpn.plan_batch`` does): each
-    holds a thread of XLA's CPU pool in the callback while its arguments are copied on
-    that pool, so as many at once as the pool has threads can hang.
+    Run a program that calls it while holding :data:`CALLBACK_PROGRAM_LOCK` (as
+    ``wpn.plan_batch`` does).
     """
     grid = jnp.asarray(grid, jnp.bool_)
     start, goal = jnp.asarray(start, jnp.int32), jnp.asarray(goal, jnp.int32)

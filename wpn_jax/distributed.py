@@ -566,16 +566,14 @@ class Drawing:
     optimal: np.ndarray
     batches: dict[str, int]
 
-    def drawn(self) -> tuple[str, int] | None:
-        """(planner, query) of the run drawn beside the searches: the first waypoint
-        planner of the rows (on partial maps, else A*+frontier) on the longest solvable
-        query; None when there is none."""
+    def drawn_planner(self) -> str | None:
+        """The planner whose run is drawn beside the searches: the first waypoint planner
+        of the rows (on partial maps, else A*+frontier); None when there is none."""
         names = [r["planner"] for r in self.rows]
         planner = next((n for n in benchmark.WPN_PLANNERS if n in names), None)
         if self.query_set.suite == "partial" and planner is None and "A*+frontier" in names:
             planner = "A*+frontier"
-        i = benchmark.longest_solvable(self.query_set, self.optimal)
-        return None if planner is None or i is None else (planner, i)
+        return planner
 
 
 def figure_run(run: RunSpec, suite: str, maps: str, planner: str, i: int, batch: int):
@@ -602,26 +600,24 @@ def save_figures(run: RunSpec, drawings: list[Drawing], figures_dir: Path, clien
     planner) -> workers), all at once, else in this process."""
     figures_dir.mkdir(parents=True, exist_ok=True)
     owners = owners or {}
-    runs = {}  # id(drawing) -> (planner, its figure_run or the future of it)
+    jobs = []  # (drawing, its query, drawn planner, its figure_run or the future of it)
     for d in drawings:
-        drawn = d.drawn()
-        if drawn is None:
-            continue
-        planner, i = drawn
-        args = (run, d.query_set.suite, d.query_set.name, planner, i, d.batches[planner])
-        if client is None:
-            runs[id(d)] = planner, figure_run(*args)
-        else:  # "" owns the shards handed out before any worker was known
-            where = sorted(w for w in owners.get(args[1:4], ()) if w)
-            runs[id(d)] = planner, client.submit(figure_run, *args, pure=False, retries=2,
-                                                 workers=where or None,
-                                                 allow_other_workers=True)
-    for d in drawings:
+        i = benchmark.longest_solvable(d.query_set, d.optimal)
+        planner = None if i is None else d.drawn_planner()
+        found = None
+        if planner is not None:
+            args = (run, d.query_set.suite, d.query_set.name, planner, i, d.batches[planner])
+            if client is None:
+                found = figure_run(*args)
+            else:  # "" owns the shards handed out before any worker was known
+                where = sorted(w for w in owners.get(args[1:4], ()) if w)
+                found = client.submit(figure_run, *args, pure=False, retries=2,
+                                      workers=where or None, allow_other_workers=True)
+        jobs.append((d, i, planner, found))
+    for d, i, planner, found in jobs:
         query_set, stem = d.query_set, f"{d.query_set.suite}-{d.query_set.name}"
-        planner, found = runs.get(id(d), (None, None))
         if client is not None and found is not None:
             found = found.result()
-        i = benchmark.longest_solvable(query_set, d.optimal)
         if query_set.suite != "partial" and i is not None:
             benchmark.save_query_figure(query_set, i, [r["planner"] for r in d.rows],
                                         figures_dir / f"{stem}.png",

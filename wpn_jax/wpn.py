@@ -29,7 +29,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import threading
 import time
 from typing import Any
 
@@ -345,12 +344,6 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
 
 
 _loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints"))
-# Waypoint loops run one at a time in a process. Why: XLA's CPU pool runs a loop's A*
-# callback on one of its threads, and the callback's first step, a copy of its arguments,
-# is queued on that pool too; as many loops at once as the pool has threads (seen: two
-# threads of a Dask worker on 2 cores) can hold every thread in a callback, each waiting
-# for its copy, forever. Compiling stays outside the lock, so it still overlaps.
-_ONE_LOOP_AT_A_TIME = threading.Lock()
 _traces = jax.jit(_member_traces, static_argnames=("max_steps",))
 
 
@@ -443,7 +436,7 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_it
     _precompile(kernel, grids, starts, goals, known, max_it, max_waypoints)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
-    with _ONE_LOOP_AT_A_TIME:
+    with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
         state = _loop(kernel.groups, latents, grids, starts, goals, known, max_it=max_it,
                       max_waypoints=max_waypoints)
         state = jax.tree.map(np.asarray, state)
