@@ -9,15 +9,20 @@ side on the same batch: A* (``planners.get_planner("A*")``), WPN-view and WPN-ma
 kernel, ``--max-it`` 20), WPN (a bag of the ``--bag-models`` kernels, default the
 config's ``eval.bag_models``, of every ``--weights`` directory, ``--bag-max-it`` 10),
 bagging (the same bag, single shot, ``--bagging-steps-per-side``).
-WPN-view / WPN-map use the first directory's kernels. ``--weights`` takes a training run
+WPN-view / WPN-map use the first directory's kernels. Each waypoint planner runs twice:
+with its path's loops erased (the default, ``eval.wpn_erase_loops``) and with them kept
+(the paper's joined path; rows "..., loops kept"). ``--weights`` takes a training run
 directory or an exported weights folder, anything ``checkpoint.load_kernels`` reads.
 
 Measures: success rate; success as % of A*'s; path excess % (``metrics.path_excess_pct``
 with A*'s lengths as the optimum); search % (``metrics.search_pct``: distinct cells
 expanded by all A* calls of a query, counted the same way for A* and WPN; for bagging
-the cells on its trace); time per query (compilation excluded: the planners compile ahead) and its
-ratio to A*'s. Also writes ``--figure`` (default docs/figures/wpn_vs_astar.png): WPN
-and A* on one house query where WPN used waypoints.
+the cells on its trace), over all queries and over the solvable ones (an unsolvable
+query costs every search planner the whole of the start's side); time per query
+(compilation excluded: the planners compile ahead) and its ratio to A*'s. Also writes
+``--figure`` (default docs/figures/wpn_vs_astar.png): WPN and A* on one house query
+where WPN used waypoints; and ``--loops-figure`` (default docs/figures/wpn_loops.png):
+WPN-map's path with its loops kept and erased.
 """
 
 from __future__ import annotations
@@ -99,6 +104,29 @@ def save_figure(path, kernel, max_it, grids, starts, goals, title):
     print(f"wrote {path} (query {i})")
 
 
+def save_loops_figure(path, kernel, max_it, grids, starts, goals, title):
+    """The joined path (loops kept) beside the same run's path with its loops erased, on
+    the house query where erasing them saved the most length."""
+    house = slice((len(grids) + 1) // 2, len(grids))
+    res = wpn.plan_batch(kernel, grids[house], starts[house], goals[house], max_it=max_it,
+                         return_paths=False)
+    saved = np.full(len(res.success), -1.0)
+    saved[res.success] = res.joined_length[res.success] - res.length[res.success]
+    i = house.start + int(np.argmax(saved))
+    one = {erase: wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
+                                 max_it=max_it, erase_loops=erase, return_masks=True)
+           for erase in (False, True)}
+    optimal = astar.plan(grids[i], starts[i], goals[i]).length
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    viz.save_side_by_side(path, grids[i], starts[i], goals[i], {
+        f"{title}, loops kept: length {one[False].length[0]:.1f}": viz.wpn_panel(one[False], 0),
+        f"{title}, loops erased: length {one[True].length[0]:.1f}": viz.wpn_panel(one[True], 0),
+    }, suptitle=f"test house map {i - house.start}, optimal length {optimal:.1f}: the same "
+                f"waypoints and searched cells\n(the query where erasing loops saved the most)")
+    print(f"wrote {path} (query {i})")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--weights", action="append", default=None,
@@ -112,6 +140,8 @@ def main():
                     help="which kernels of each weights directory join the bag "
                          "(default: eval.bag_models)")
     ap.add_argument("--figure", default="docs/figures/wpn_vs_astar.png")
+    ap.add_argument("--loops-figure", default="docs/figures/wpn_loops.png",
+                    help="WPN-map's path with its loops kept and erased, one house query")
     ap.add_argument("--json", default=None, help="also write the rows here")
     ap.add_argument("--untrained", default=None, metavar="CONFIG",
                     help="freshly initialised kernels of CONFIG (a dry run of the script)")
@@ -129,6 +159,11 @@ def main():
     names = ["A*"] + [n for n, needs in (("WPN-view", {"view"}), ("WPN-map", {"map", "cae"}))
                       if needs <= set(sets[0])] + ["WPN", "bagging"]
     entries = [(name, planners.get_planner(name, kernels, options)) for name in names]
+    # The paper's joined paths beside them: the same loops, loops kept.
+    kept = options.copy_and_resolve_references()
+    kept.wpn_erase_loops = False
+    entries += [(f"{name}, loops kept", planners.get_planner(name, kernels, kept))
+                for name in names if name.startswith("WPN")]
     bagged = planners.bag_kernel(kernels, options.bag_models)
     grids, starts, goals = test_maps(args.maps)
     print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: {len(bagged.members)} kernels of "
@@ -143,6 +178,9 @@ def main():
     ref = outputs["A*"]
     cells = SIZE * SIZE
     ref_time = metrics.time_per_query(ref.seconds, len(grids))
+    # Every planner searches all the start's side of an unsolvable query (A* and WPN's
+    # final A* alike): the same cells for all, shown apart.
+    solvable = ref.success
     rows = []
     for name, out in outputs.items():
         t = metrics.time_per_query(out.seconds, len(grids))
@@ -151,14 +189,16 @@ def main():
             success_of_astar_pct=100.0 * out.success.sum() / max(ref.success.sum(), 1),
             path_excess_pct=metrics.path_excess_pct(out.length, ref.length, out.success),
             search_pct=metrics.search_pct(out.expanded, cells),
+            solvable_search_pct=metrics.search_pct(out.expanded[solvable], cells),
             generated_pct=metrics.generated_pct(out.generated, cells),
             time_per_query_s=t, time_vs_astar=t / ref_time, first_call_s=firsts[name]))
-    print("\n| planner | success % | % of A*'s | path excess % | search % | generated % |"
-          " ms/query | x A* | first call (s) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("\n| planner | success % | % of A*'s | path excess % | search % | search %, "
+          "solvable | generated % | ms/query | x A* | first call (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['planner']} | {r['success_rate']:.2f} | {r['success_of_astar_pct']:.2f} | "
-              f"{r['path_excess_pct']:.1f} | {r['search_pct']:.2f} | {r['generated_pct']:.2f} | "
+              f"{r['path_excess_pct']:.1f} | {r['search_pct']:.2f} | "
+              f"{r['solvable_search_pct']:.2f} | {r['generated_pct']:.2f} | "
               f"{1e3 * r['time_per_query_s']:.3f} | {r['time_vs_astar']:.1f} | "
               f"{r['first_call_s']:.1f} |")
     half = len(grids) // 2
@@ -177,6 +217,10 @@ def main():
         Path(args.json).write_text(json.dumps(rows, indent=1))
     if args.figure:
         save_figure(args.figure, bagged, args.bag_max_it, grids, starts, goals, "WPN")
+    if args.loops_figure and "WPN-map" in names:
+        save_loops_figure(args.loops_figure, planners.waypoint_kernel("WPN-map", kernels,
+                                                                      options)[0],
+                          args.max_it, grids, starts, goals, "WPN-map")
 
 
 if __name__ == "__main__":

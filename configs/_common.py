@@ -58,14 +58,18 @@ def eval_config() -> ml_collections.ConfigDict:
     # steps per waypoint (the paper: 10 for the bag), WPN-view / WPN-map wpn_kernel_max_it
     # (the paper: 20). The bag: the bag_models kernels of these configs' shipped weights
     # (weights/<name>), config by config in this order (ties go to the earliest). View
-    # kernels only: on the 1,500 64x64 benchmark maps (benchmarks/wpn.py) the 4 view
-    # kernels gave WPN 12.3% path excess and 5.73% search at 9.4x A*'s time, the 4 view
+    # kernels only: on the 1,500 64x64 benchmark maps (benchmarks/wpn.py; loops kept) the
+    # 4 view kernels gave WPN 12.3% path excess and 5.73% search at 9.4x A*'s time, the 4 view
     # + 2 map kernels 11.9% and 5.62% at 37.3x (each map kernel encodes every map with
     # its CAE), mixed64's view + map kernels alone 18.3% and 5.57% at 19.2x (house64's
     # kernels then of hidden size 8; at 32, the 4 view kernels: 12.3%, 5.71%, 9.5x).
     c.steps_per_side = 2.0
     c.wpn_max_it = 10
     c.wpn_kernel_max_it = 20
+    # Not in the paper: the loops of WPN's joined segments are cut out of its path (no
+    # extra search; benchmarks/wpn.py: path excess 23.4% -> 10.4% for WPN-map, 12.3% ->
+    # 7.5% for WPN). False: the paper's joined path.
+    c.wpn_erase_loops = True
     c.bag = ("mixed64", "house64", "uniform64", "block64")
     c.bag_models = ("view",)
     # --quick: every suite at this many maps per size / queries per large map, on the

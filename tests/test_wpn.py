@@ -15,7 +15,7 @@ import pytest
 from flax import nnx
 from hypothesis import HealthCheck, given, settings
 
-from wpn_jax import config, rollout, training, wpn
+from wpn_jax import config, planners, rollout, training, wpn
 from wpn_jax.errors import PlanningInputError
 
 SQRT2 = math.sqrt(2.0)
@@ -107,7 +107,23 @@ def random_queries(seed, fill, batch=BATCH):
     return grids, np.array(starts), np.array(goals)
 
 
-def check_result(res, grids, starts, goals):
+def erase_loops(path):
+    """The path with its loops cut out cell by cell: whenever it comes back to a cell,
+    drop what it did since that cell's first visit."""
+    kept, place = [], {}
+    for cell in map(tuple, path):
+        if cell in place:
+            for dropped in kept[place[cell] + 1:]:
+                del place[dropped]
+            del kept[place[cell] + 1:]
+        else:
+            place[cell] = len(kept)
+            kept.append(cell)
+    return np.array(kept).reshape(-1, 2)
+
+
+def check_joined(res, grids, starts, goals):
+    """A result of erase_loops=False: the paper's joined path."""
     for i in range(len(grids)):
         optimal = dijkstra(grids[i], starts[i], goals[i])
         assert bool(res.success[i]) == math.isfinite(optimal)
@@ -117,6 +133,7 @@ def check_result(res, grids, starts, goals):
         path = res.path[i, : res.path_len[i]]
         assert_legal(grids[i], path, starts[i], goals[i])
         assert res.length[i] >= optimal - 1e-9
+        assert res.length[i] == res.joined_length[i]
         assert res.length[i] == pytest.approx(octile_length(path), abs=1e-9)
         # The path is A* between consecutive waypoints: its length is the sum of the
         # optimal lengths of the segments, and every waypoint lies on it, in order.
@@ -131,6 +148,25 @@ def check_result(res, grids, starts, goals):
         assert res.expanded[i] <= res.generated[i]
 
 
+def check_erased(res, joined, grids, starts, goals):
+    """A result of erase_loops=True against the same run's joined paths (``joined``)."""
+    np.testing.assert_array_equal(res.success, joined.success)
+    np.testing.assert_array_equal(res.joined_length, joined.length)
+    np.testing.assert_array_equal(res.waypoints, joined.waypoints)
+    np.testing.assert_array_equal(res.expanded, joined.expanded)  # the same A* calls
+    for i in range(len(grids)):
+        path = res.path[i, : res.path_len[i]]
+        np.testing.assert_array_equal(path, erase_loops(joined.path[i, : joined.path_len[i]]))
+        assert len({tuple(c) for c in path}) == len(path), "a cell repeats"
+        if not res.success[i]:
+            assert math.isinf(res.length[i])
+            continue
+        assert_legal(grids[i], path, starts[i], goals[i])
+        assert res.length[i] == pytest.approx(octile_length(path), abs=1e-9)
+        assert dijkstra(grids[i], starts[i], goals[i]) - 1e-9 <= res.length[i] \
+            <= joined.length[i] + 1e-9
+
+
 # "bag" holds the map kernel too; on its own it runs in the batch test below.
 @pytest.mark.parametrize("name", ["towards", "view", "bag"])
 def test_paths_legal_and_reach_goal_whenever_reachable(kernels, name):
@@ -140,8 +176,11 @@ def test_paths_legal_and_reach_goal_whenever_reachable(kernels, name):
            max_it=st.sampled_from([3]))
     def prop(seed, fill, max_it):
         grids, starts, goals = random_queries(seed, fill)
+        joined = wpn.plan_batch(kernels[name], grids, starts, goals, max_it=max_it,
+                                erase_loops=False)
+        check_joined(joined, grids, starts, goals)
         res = wpn.plan_batch(kernels[name], grids, starts, goals, max_it=max_it)
-        check_result(res, grids, starts, goals)
+        check_erased(res, joined, grids, starts, goals)
     prop()
 
 
@@ -169,6 +208,48 @@ def test_repeated_waypoint_ends_the_loop(kernels):
     res = wpn.plan_batch(kernels["towards"], grid, np.array([[4, 2]]), goal, max_it=2)
     assert res.num_waypoints[0] == 0 and res.success[0]
     assert res.waypoints.tolist() == [[[-1, -1]]]
+
+
+def pocket():
+    """A 7x9 map with a pocket open to the west across the straight line from the start
+    (3, 0) to the goal (3, 8)."""
+    grid = np.zeros((1, 7, 9), bool)
+    grid[0, 2, 3:6] = grid[0, 4, 3:6] = grid[0, 2:5, 5] = True
+    return grid, np.array([[3, 0]]), np.array([[3, 8]])
+
+
+def test_a_dead_end_walked_in_and_out_is_cut_from_the_path(kernels):
+    # The towards-goal kernel walks east into the pocket and stays at its back wall; the
+    # final A* walks back out along row 3 and around the pocket.
+    grid, start, goal = pocket()
+    joined = wpn.plan_batch(kernels["towards"], grid, start, goal, max_it=2,
+                            erase_loops=False)
+    assert joined.waypoints[0, : joined.num_waypoints[0]].tolist() == [[3, 2], [3, 4]]
+    assert joined.length[0] == pytest.approx(4 + dijkstra(grid[0], (3, 4), (3, 8)))
+    res = wpn.plan_batch(kernels["towards"], grid, start, goal, max_it=2)
+    # Out of the pocket the path first comes back to (3, 2): the loop (3, 3), (3, 4),
+    # (3, 3) is cut, and what is left is optimal from there.
+    path = res.path[0, : res.path_len[0]]
+    assert path[:3].tolist() == [[3, 0], [3, 1], [3, 2]] and [3, 3] not in path.tolist()
+    assert res.length[0] == pytest.approx(2 + dijkstra(grid[0], (3, 2), (3, 8)))
+    assert res.length[0] == pytest.approx(octile_length(path))
+    assert res.joined_length[0] == joined.length[0] > res.length[0]
+
+
+def test_planners_erase_loops_as_the_config_says(kernels):
+    grid, start, goal = pocket()
+    lengths = {erase: wpn.make_planner(kernels["towards"], 2, erase_loops=erase)(
+        grid, start, goal).length[0] for erase in (True, False)}
+    assert lengths[True] == pytest.approx(2 + dijkstra(grid[0], (3, 2), (3, 8)))
+    assert lengths[False] == pytest.approx(4 + dijkstra(grid[0], (3, 4), (3, 8)))
+    options = config.shared_eval_config()
+    view = training.create_model(config.load_config("smoke"), "view")
+    for erase in (True, False):
+        options.wpn_erase_loops = erase
+        for name, max_it in (("WPN-view", options.wpn_kernel_max_it),
+                             ("WPN", options.wpn_max_it)):
+            _, loop = planners.waypoint_kernel(name, {"view": view}, options)
+            assert loop == {"max_it": max_it, "erase_loops": erase}
 
 
 def test_max_waypoints_bounds_the_loop(kernels):
@@ -328,6 +409,8 @@ def test_planners(kernels):
     (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], np.ones((2, 4, 4), bool),
                                  max_it=2), "known"),
     (lambda k, g: wpn.plan_batch("A*", g, [[0, 0]], [[1, 1]], max_it=2), "kernel"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, erase_loops="yes"),
+     "erase_loops"),
     (lambda k, g: wpn.bag([]), "bag"),
 ])
 def test_bad_inputs_raise_clear_errors(kernels, call, match):

@@ -252,8 +252,8 @@ def partial_plan_fn(name: str, kernels: dict | None, options):
     """The ``wpn_jax.partial`` plan_fn of partial-map planner ``name``."""
     if name in partial.PLANNERS:
         return partial.PLANNERS[name]
-    kernel, max_it = planners.waypoint_kernel(name, kernels or {}, options)
-    return partial.make_wpn_plan_fn(kernel, max_it=max_it)
+    kernel, loop = planners.waypoint_kernel(name, kernels or {}, options)
+    return partial.make_wpn_plan_fn(kernel, **loop)
 
 
 def partial_config(options) -> partial.PartialConfig:
@@ -560,13 +560,14 @@ def _repeated(query_set: QuerySet, i: int, batch: int):
     return grids, query_set.starts[[i] * batch], query_set.goals[[i] * batch]
 
 
-def waypoint_figure_run(query_set: QuerySet, i: int, kernel, max_it: int, batch: int):
-    """A waypoint planner (``kernel``, ``max_it``) on query ``i``, ``batch`` copies of it
-    (the shards' batch size), with the masks of the cells its A* calls searched: the
+def waypoint_figure_run(query_set: QuerySet, i: int, kernel, loop: dict, batch: int):
+    """A waypoint planner (``kernel``, ``loop``: its ``wpn.plan_batch`` keywords, as
+    ``planners.waypoint_kernel`` gives them) on query ``i``, ``batch`` copies of it (the
+    shards' batch size), with the masks of the cells its A* calls searched: the
     ``wpn.WpnResult`` of that one query."""
     from wpn_jax import wpn
 
-    found = wpn.plan_batch(kernel, *_repeated(query_set, i, batch), max_it=max_it,
+    found = wpn.plan_batch(kernel, *_repeated(query_set, i, batch), **loop,
                            return_masks=True)
     return dataclasses.replace(found, **{f.name: getattr(found, f.name)[:1]
                                          for f in dataclasses.fields(found)

@@ -585,8 +585,8 @@ def figure_run(run: RunSpec, suite: str, maps: str, planner: str, i: int, batch:
     if suite == "partial":
         return benchmark.partial_figure_run(queries, i, _partial_plan_fn(planner, run),
                                             run.eval(), batch)
-    kernel, max_it = planners.waypoint_kernel(planner, kernels(run), run.eval())
-    return benchmark.waypoint_figure_run(queries, i, kernel, max_it, batch)
+    kernel, loop = planners.waypoint_kernel(planner, kernels(run), run.eval())
+    return benchmark.waypoint_figure_run(queries, i, kernel, loop, batch)
 
 
 def save_figures(run: RunSpec, drawings: list[Drawing], figures_dir: Path, client=None,

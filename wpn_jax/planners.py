@@ -163,18 +163,22 @@ def bag_kernel(kernels, models):
 
 
 def waypoint_kernel(name: str, kernels: dict, options):
-    """(global kernel, max_it) of the waypoint planner ``name``: WPN the bag with
-    ``wpn_max_it``; WPN-view / WPN-map one kernel with ``wpn_kernel_max_it`` (also what
-    the partial-map robots plan with)."""
+    """(global kernel, loop keywords of ``wpn.plan_batch``) of the waypoint planner
+    ``name``: WPN the bag with ``wpn_max_it``; WPN-view / WPN-map one kernel with
+    ``wpn_kernel_max_it`` (also what the partial-map robots plan with); loops erased
+    unless ``wpn_erase_loops`` is False."""
+    loop = dict(max_it=options.wpn_max_it if name == "WPN" else options.wpn_kernel_max_it,
+                erase_loops=options.wpn_erase_loops)
     if name == "WPN":
-        return bag_kernel(kernels, options.bag_models), options.wpn_max_it
-    return {"WPN-view": _view, "WPN-map": _map}[name](kernels), options.wpn_kernel_max_it
+        return bag_kernel(kernels, options.bag_models), loop
+    return {"WPN-view": _view, "WPN-map": _map}[name](kernels), loop
 
 
 def _wpn(name, kernels, options):
     from wpn_jax import wpn
 
-    return wpn.make_planner(*waypoint_kernel(name, kernels, options))
+    kernel, loop = waypoint_kernel(name, kernels, options)
+    return wpn.make_planner(kernel, **loop)
 
 
 def _bagging(global_kernel, steps_per_side):

@@ -18,6 +18,12 @@ start and the current one included) or it holds ``max_waypoints`` waypoints; oth
 skipped) plans current -> next. After the loop a final A* (on the host, in float64) plans
 the last waypoint -> goal, so WPN succeeds whenever A* does.
 
+Loops (not in the paper; ``erase_loops=False`` keeps them): the joined path revisits a
+cell whenever the kernel walked into a dead end and came back, and each revisit's loop
+is cut out as the path is joined (keep the path up to the cell's first visit, go on from
+there). That costs no search, keeps every move legal, and on the 1,500 64x64 benchmark
+maps took WPN-map's path excess from 23.4% to 10.4% (benchmarks/README.md).
+
 Partial maps: with ``known``, ``grids`` is the belief (True only on known obstacles); the
 kernels see unknown cells as blocked and cannot move onto them, the CAE gets the known
 mask, and A* plans on ``grids`` (unknown = free). The kernel's trace is then free on
@@ -205,10 +211,12 @@ class WpnResult:
     rows past ``num_waypoints`` are -1; ``waypoints`` excludes the start and goal."""
 
     success: np.ndarray  # (N,) bool
-    length: np.ndarray  # (N,) float64, inf when not solved
-    path: np.ndarray | None  # (N, L, 2) int32 joined path, start and goal included
+    length: np.ndarray  # (N,) float64 of ``path``, inf when not solved
+    joined_length: np.ndarray  # (N,) float64 of the joined path, loops kept (the paper's)
+    path: np.ndarray | None  # (N, L, 2) int32, start and goal included; loops erased
+    # unless erase_loops=False
     path_len: np.ndarray | None  # (N,) int32
-    waypoints: np.ndarray  # (N, K, 2) int32
+    waypoints: np.ndarray  # (N, K, 2) int32, as proposed (some may lie on an erased loop)
     num_waypoints: np.ndarray  # (N,) int32
     last_waypoint: np.ndarray  # (N, 2) int32, the start when none
     kernel_reached: np.ndarray  # (N,) bool: the loop ended because a kernel reached the goal
@@ -229,9 +237,21 @@ class _LoopState:
     kernel_reached: jax.Array  # (B,) bool
     straight: jax.Array  # (B,) int32 straight moves of the segments so far
     diagonal: jax.Array  # (B,) int32 diagonal moves
+    trail: _Trail | None  # the segments joined, loops erased (None: erase_loops=False)
     expanded: jax.Array  # (B, H, W) bool union
     generated: jax.Array  # (B, H, W) bool union
     it: jax.Array  # () int32
+
+
+@struct.dataclass
+class _Trail:
+    """A loop-free path from the start to the current waypoint. Places are its cells'
+    positions on it (the start 0); cutting it back only lowers ``end``, so that no step
+    rewrites whole maps, and ``place`` may hold stale entries (see :func:`_places`)."""
+
+    cells: jax.Array  # (B, H*W) int32 flat cell (row * W + col) at each place, to end
+    place: jax.Array  # (B, H, W) int32 the place a cell was last written at, -1 never
+    end: jax.Array  # (B,) int32 the last place: the current waypoint's
 
 
 def segment_cells(max_it: int) -> int:
@@ -240,12 +260,57 @@ def segment_cells(max_it: int) -> int:
     return math.ceil(math.sqrt(2.0) * max_it) + 1
 
 
-def _move_counts(path, path_len):
-    """Straight and diagonal moves of padded paths (B, L, 2)."""
-    step = jnp.abs(jnp.diff(path, axis=1))
-    valid = jnp.arange(path.shape[1] - 1)[None] < (path_len[:, None] - 1)
+def _move_counts(path, path_len, xp):
+    """Straight and diagonal moves (B,) of padded paths (B, L, 2) of path_len cells.
+    ``xp``: jnp or np."""
+    step = xp.abs(xp.diff(path, axis=1))
+    valid = xp.arange(path.shape[1] - 1)[None] < (path_len[:, None] - 1)
     diagonal = valid & (step.min(axis=-1) > 0)
     return (valid & ~diagonal).sum(axis=1), diagonal.sum(axis=1)
+
+
+def _places(trail: _Trail, rows, cols, xp):
+    """Places on the trail of cells (B, L), -1 for cells off it. ``xp``: jnp or np."""
+    width = trail.place.shape[2]
+    place = trail.place[xp.arange(len(rows))[:, None], rows, cols]
+    written = xp.take_along_axis(trail.cells, xp.maximum(place, 0), axis=1)
+    on = (place >= 0) & (place <= trail.end[:, None]) & (written == rows * width + cols)
+    return xp.where(on, place, -1)
+
+
+def _first_return(places, valid, no_return, xp):
+    """Where segments that start at the trail's end first come back to it.
+
+    ``places`` (B, L): each segment cell's place on the trail (-1 off it). Returns the
+    smallest place a valid cell has and that cell's position in the segment, (B,) each.
+    Joining cell by cell and cutting the loop at each revisited cell keeps exactly the
+    trail up to that place, then the segment after that position. Rows without a valid
+    cell give ``no_return`` and position 0.
+    """
+    key = xp.where(valid & (places >= 0), places, no_return)
+    pos = xp.argmin(key, axis=1).astype(np.int32)
+    return xp.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
+
+
+def _extend_trail(trail: _Trail, path, path_len, advance) -> _Trail:
+    """The trail after each advancing map's segment (B, L, 2), which starts at the
+    trail's end, is joined to it with its loops erased."""
+    num_maps, seg = path.shape[:2]
+    height, width = trail.place.shape[1:]
+    batch = jnp.arange(num_maps)[:, None]
+    steps = jnp.arange(seg, dtype=jnp.int32)[None]
+    valid = advance[:, None] & (steps < path_len[:, None])
+    rows, cols = jnp.maximum(path[..., 0], 0), jnp.maximum(path[..., 1], 0)
+    no_return = jnp.int32(height * width)  # past every place: rows that do not advance
+    cut, pos = _first_return(_places(trail, rows, cols, jnp), valid, no_return, jnp)
+    write = valid & (steps > pos[:, None])
+    new_place = cut[:, None] + steps - pos[:, None]
+    at = jnp.where(write, new_place, no_return)  # out of bounds: dropped
+    return _Trail(
+        cells=trail.cells.at[batch, at].set(rows * width + cols, mode="drop"),
+        place=trail.place.at[batch, jnp.where(write, rows, height), cols].set(new_place,
+                                                                             mode="drop"),
+        end=jnp.where(advance, cut + path_len - 1 - pos, trail.end))
 
 
 # The smallest batch a level rolls out. Why not 4: on 250 64x64 maps the levels down to
@@ -299,7 +364,8 @@ def _propose(groups, latents, maps, cur, goals, known, active, max_it):
     return jax.lax.switch(branch, [level(size) for size in sizes])
 
 
-def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_waypoints):
+def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_waypoints,
+               erase_loops):
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
     shared = grids.ndim == 2
@@ -319,7 +385,7 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
         go_on = s.active & ~reached & ~repeat
         res = plan(grids, s.cur, nxt, go_on)
         advance = go_on & res.success  # a failed segment cannot happen; stop if it does
-        straight, diagonal = _move_counts(res.path, jnp.where(advance, res.path_len, 0))
+        straight, diagonal = _move_counts(res.path, jnp.where(advance, res.path_len, 0), jnp)
         count = s.count + advance
         old = s.order[batch, nxt[:, 0], nxt[:, 1]]
         order = s.order.at[batch, nxt[:, 0], nxt[:, 1]].set(jnp.where(advance, count, old))
@@ -328,6 +394,8 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
             active=advance & (count < max_waypoints),
             kernel_reached=s.kernel_reached | (s.active & reached),
             straight=s.straight + straight, diagonal=s.diagonal + diagonal,
+            trail=None if s.trail is None else _extend_trail(s.trail, res.path, res.path_len,
+                                                             advance),
             expanded=s.expanded | (res.expanded_mask & go_on[:, None, None]),
             generated=s.generated | (res.generated_mask & go_on[:, None, None]),
             it=s.it + 1)
@@ -336,14 +404,19 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
     order = order.at[batch, starts[:, 0], starts[:, 1]].set(0)
     empty = jnp.zeros((num_maps, height, width), bool)
     zeros = jnp.zeros(num_maps, jnp.int32)
+    trail = None if not erase_loops else _Trail(  # the start alone, at place 0
+        cells=jnp.zeros((num_maps, height * width), jnp.int32).at[:, 0].set(
+            starts[:, 0] * width + starts[:, 1]),
+        place=order,
+        end=jnp.zeros(num_maps, jnp.int32))
     init = _LoopState(cur=starts, order=order, count=zeros,
                       active=jnp.ones(num_maps, bool), kernel_reached=jnp.zeros(num_maps, bool),
-                      straight=zeros, diagonal=zeros, expanded=empty, generated=empty,
-                      it=jnp.zeros((), jnp.int32))
+                      straight=zeros, diagonal=zeros, trail=trail, expanded=empty,
+                      generated=empty, it=jnp.zeros((), jnp.int32))
     return jax.lax.while_loop(cond, body, init)
 
 
-_loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints"))
+_loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints", "erase_loops"))
 _traces = jax.jit(_member_traces, static_argnames=("max_steps",))
 
 
@@ -420,41 +493,77 @@ def _latents(kernel, grids, known, n):
 
 
 def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_it: int,
-               max_waypoints: int | None = None, return_masks: bool = False,
-               return_paths: bool = True) -> WpnResult:
+               max_waypoints: int | None = None, erase_loops: bool = True,
+               return_masks: bool = False, return_paths: bool = True) -> WpnResult:
     """WPN on N queries (module docstring). ``grids`` (N, H, W) or one shared (H, W) bool
     map, ``starts`` / ``goals`` (N, 2) (row, col); ``known`` optional (N, H, W) bool
     (then ``grids`` is the belief). ``max_waypoints`` defaults to H*W (no extra bound:
-    waypoints never repeat). ``return_paths=False`` skips rebuilding the joined paths
-    (one more A* per segment on the host), for metrics that need lengths and counts only.
+    waypoints never repeat). ``erase_loops=False`` returns the joined path as the paper
+    does, loops kept. ``return_paths=False`` skips building the paths (with loops kept,
+    that is one more A* per segment on the host), for metrics that need lengths and
+    counts only.
     """
     max_it = _check_int("max_it", max_it, 1)
+    if not isinstance(erase_loops, (bool, np.bool_)):
+        raise PlanningInputError(f"erase_loops must be True or False, got {erase_loops!r}")
+    erase_loops = bool(erase_loops)
     grids, starts, goals, known = _check_inputs(kernel, grids, starts, goals, known)
     n, (h, w) = len(starts), grids.shape[-2:]
     max_waypoints = h * w if max_waypoints is None else _check_int("max_waypoints",
                                                                    max_waypoints, 1)
-    _precompile(kernel, grids, starts, goals, known, max_it, max_waypoints)
+    static = dict(max_it=max_it, max_waypoints=max_waypoints, erase_loops=erase_loops)
+    _precompile(kernel, grids, starts, goals, known, static)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
     with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
-        state = _loop(kernel.groups, latents, grids, starts, goals, known, max_it=max_it,
-                      max_waypoints=max_waypoints)
+        state = _loop(kernel.groups, latents, grids, starts, goals, known, **static)
         state = jax.tree.map(np.asarray, state)
-    final = astar.plan_batch(grids, state.cur, goals, max_path_len=h * w if return_paths else 0,
-                             return_masks=True)
+    # Erasing loops needs the final path's cells, whether or not paths are returned.
+    final = astar.plan_batch(grids, state.cur, goals, return_masks=True,
+                             max_path_len=h * w if return_paths or erase_loops else 0)
     emask, gmask = state.expanded | final.expanded_mask, state.generated | final.generated_mask
     waypoints = _waypoint_list(state.order, state.count, w)
-    path, path_len = (_joined_paths(grids, starts, waypoints, state.count, final, max_it)
-                      if return_paths else (None, None))
-    length = state.straight + DIAGONAL_COST * state.diagonal + final.length
+    joined_length = np.where(final.success, state.straight + DIAGONAL_COST * state.diagonal
+                             + final.length, np.inf)
+    if erase_loops:
+        path, path_len, length = _erased(state.trail, final)
+        path, path_len = (path, path_len) if return_paths else (None, None)
+    else:
+        length = joined_length
+        path, path_len = (_joined_paths(grids, starts, waypoints, state.count, final, max_it)
+                          if return_paths else (None, None))
     return WpnResult(
-        success=final.success, length=np.where(final.success, length, np.inf), path=path,
+        success=final.success, length=length, joined_length=joined_length, path=path,
         path_len=path_len, waypoints=waypoints, num_waypoints=state.count.astype(np.int32),
         last_waypoint=state.cur.astype(np.int32), kernel_reached=state.kernel_reached,
         expanded=emask.sum(axis=(1, 2)), generated=gmask.sum(axis=(1, 2)),
         expanded_mask=emask if return_masks else None,
         generated_mask=gmask if return_masks else None, iterations=int(state.it),
         seconds=time.perf_counter() - began)
+
+
+def _erased(trail: _Trail, final):
+    """The trail joined with the final A* path, loops erased (NumPy): path (N, L, 2),
+    its cell counts (N,) and lengths (N,; inf where the final A* failed: the path then
+    ends at the last waypoint)."""
+    width = trail.place.shape[2]
+    final_path = final.path[:, : max(int(final.path_len.max()), 1)]  # the buffer holds H*W
+    steps = np.arange(final_path.shape[1])[None]
+    valid = final.success[:, None] & (steps < final.path_len[:, None])
+    rows, cols = np.maximum(final_path[..., 0], 0), np.maximum(final_path[..., 1], 0)
+    cut, pos = _first_return(_places(trail, rows, cols, np), valid,
+                             np.int32(trail.cells.shape[1]), np)
+    cut = np.where(final.success, cut, trail.end)
+    path_len = (cut + 1 + np.where(final.success, final.path_len - 1 - pos, 0)).astype(np.int32)
+    path = np.full((len(cut), int(path_len.max()), 2), -1, np.int32)
+    head = int(cut.max()) + 1
+    cells = trail.cells[:, :head]
+    on = np.arange(head)[None] <= cut[:, None]
+    path[:, :head] = np.where(on[..., None], np.stack([cells // width, cells % width], -1), -1)
+    q, j = np.nonzero(valid & (steps > pos[:, None]))
+    path[q, cut[q] + j - pos[q]] = final_path[q, j]
+    straight, diagonal = _move_counts(path, path_len, np)
+    return path, path_len, np.where(final.success, straight + DIAGONAL_COST * diagonal, np.inf)
 
 
 def _abstract_latents(kernel, grids, known, n):
@@ -472,11 +581,11 @@ def _abstract_latents(kernel, grids, known, n):
     return tuple(latents)
 
 
-def _precompile(kernel, grids, starts, goals, known, max_it, max_waypoints) -> None:
-    """Compile the encoders and the waypoint loop for these shapes without running them."""
+def _precompile(kernel, grids, starts, goals, known, static) -> None:
+    """Compile the encoders and the waypoint loop (``static``: its static arguments) for
+    these shapes without running them."""
     latents = _abstract_latents(kernel, grids, known, len(starts))
-    _loop.lower(kernel.groups, latents, grids, starts, goals, known, max_it=max_it,
-                max_waypoints=max_waypoints).compile()
+    _loop.lower(kernel.groups, latents, grids, starts, goals, known, **static).compile()
 
 
 def _waypoint_list(order, count, width):
@@ -507,7 +616,7 @@ def _joined_paths(grids, starts, waypoints, count, final, max_it):
         cells = segs.path[j, : segs.path_len[j]]
         parts[i].append(cells if not parts[i] else cells[1:])
     for i in range(n):
-        cells = final.path[i, : final.path_len[i]] if final.success[i] else starts[i, None][:0]
+        cells = final.path[i, : final.path_len[i]] if final.success[i] else starts[i, None]
         parts[i].append(cells if not parts[i] else cells[1:])
     joined = [np.concatenate(p) if p else np.zeros((0, 2), np.int32) for p in parts]
     path_len = np.array([len(p) for p in joined], np.int32)
@@ -533,16 +642,19 @@ def bag_rollout(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_s
     return win, np.asarray(traces)[win, np.arange(n)], time.perf_counter() - began
 
 
-def make_planner(kernel: GlobalKernel, max_it: int, max_waypoints: int | None = None):
+def make_planner(kernel: GlobalKernel, max_it: int, max_waypoints: int | None = None,
+                 erase_loops: bool = True):
     """A planners.Planner running the waypoint loop with ``kernel`` (WPN: a bag, max_it 10
-    in the paper; WPN-view / WPN-map: one kernel, max_it 20)."""
+    in the paper; WPN-view / WPN-map: one kernel, max_it 20); ``erase_loops=False``: the
+    paper's joined paths."""
     if not isinstance(kernel, GlobalKernel):
         raise PlanningInputError(f"kernel must be a wpn.GlobalKernel, got {type(kernel).__name__}")
     max_it = _check_int("max_it", max_it, 1)
 
     def planner(grids, starts, goals) -> PlannerOutput:
         res = plan_batch(kernel, grids, starts, goals, max_it=max_it,
-                         max_waypoints=max_waypoints, return_paths=False)
+                         max_waypoints=max_waypoints, erase_loops=erase_loops,
+                         return_paths=False)
         final = np.where(res.success[:, None], np.asarray(goals), res.last_waypoint)
         return PlannerOutput(success=res.success, length=res.length, final_cell=final,
                              expanded=res.expanded, generated=res.generated,
