@@ -492,3 +492,20 @@ def test_one_cell_and_0_1_integer_grids():
     assert astar.plan(np.zeros((1, 1), bool), (0, 0), (0, 0)).length == 0.0
     result = astar.plan(np.array([[0, 1], [0, 0]]), (0, 0), (1, 1))
     assert result.success and result.length == 2.0
+
+
+def test_kernels_compile_once_for_writable_and_read_only_inputs():
+    # A cold numba compile of the batch kernel takes seconds; the waypoint loop's callback
+    # passes read-only views of JAX buffers, user code passes writable arrays.
+    grid = np.zeros((5, 5), bool)
+    starts, goals = np.array([[0, 0], [1, 1]]), np.array([[4, 4], [3, 3]])
+    writable = astar.plan_batch(np.stack([grid, grid]), starts, goals)
+    astar.plan(grid, starts[0], goals[0])
+    compiled = len(astar._plan_many.signatures), len(astar._plan_one.signatures)
+    read_only = astar.plan_batch(np.broadcast_to(grid, (2, 5, 5)), starts, goals,
+                                 active=np.broadcast_to(True, (2,)))
+    one = astar.plan(np.broadcast_to(grid, (5, 5)), np.broadcast_to(starts[0], (2,)),
+                     goals[0])
+    assert (len(astar._plan_many.signatures), len(astar._plan_one.signatures)) == compiled
+    np.testing.assert_array_equal(read_only.length, writable.length)
+    assert one.length == pytest.approx(4 * math.sqrt(2))

@@ -375,6 +375,15 @@ def _options(shape, diagonal_cost, corner_cutting, weight, greedy,
             np.int64(tie_and), fscale)
 
 
+def _read_only(arr: np.ndarray) -> np.ndarray:
+    """A read-only view. numba compiles a kernel once per argument writability (seconds
+    each, cold), and the waypoint loop's callback hands over read-only views of JAX
+    buffers: every input array reaches the kernels read-only, so each compiles once."""
+    view = arr.view()
+    view.flags.writeable = False
+    return view
+
+
 def _as_cells(name: str, cells, n: int | None = None) -> np.ndarray:
     """Integer (row, col) cells: shape (2,), or (n, 2) when n is given (-1: not 2-D)."""
     arr = np.asarray(cells)
@@ -431,7 +440,8 @@ def plan(grid, start, goal, *, diagonal_cost: float = math.sqrt(2), corner_cutti
     shape = (h, w) if return_masks else (0, 0)
     emask, gmask = np.empty(shape, np.bool_), np.empty(shape, np.bool_)
     found, length, path, expanded, generated = _plan_one(
-        grid, start, goal, options, _workspace(h, w), bool(return_masks), emask, gmask)
+        *map(_read_only, (grid, start, goal)), options, _workspace(h, w), bool(return_masks),
+        emask, gmask)
     return PlanResult(bool(found), float(length), path, int(expanded), int(generated),
                       emask if return_masks else None, gmask if return_masks else None)
 
@@ -452,7 +462,7 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
     starts, goals = _as_cells("starts", starts, n), _as_cells("goals", goals, n)
     if grids3.shape[0] not in (1, n):
         raise PlanningInputError(f"grids hold {grids3.shape[0]} maps for {n} queries")
-    active = np.ones(n, np.bool_) if active is None else np.asarray(active, np.bool_)
+    active = np.ones(n, np.bool_) if active is None else np.ascontiguousarray(active, np.bool_)
     if active.shape != (n,):
         raise PlanningInputError(f"active must have shape ({n},), got {active.shape}")
     options = _options((h, w), diagonal_cost, corner_cutting, weight, greedy, tie_break)
@@ -465,8 +475,8 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
                expanded=np.zeros(n, np.int64), generated=np.zeros(n, np.int64),
                expanded_mask=np.zeros(mshape, np.bool_), generated_mask=np.zeros(mshape, np.bool_),
                path=np.full((n, max_path_len, 2), -1, np.int32), path_len=np.zeros(n, np.int32))
-    _plan_many(grids3, starts, goals, active, options, _workspace(h, w), bool(return_masks),
-               *out.values())
+    _plan_many(*map(_read_only, (grids3, starts, goals, active)), options, _workspace(h, w),
+               bool(return_masks), *out.values())
     if not return_masks:
         out["expanded_mask"] = out["generated_mask"] = None
     return BatchPlanResult(**out)
