@@ -54,7 +54,8 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default: results/<config>[-quick])")
     parser.add_argument("--quick", action="store_true",
-                        help="a small version of every suite (well under a minute)")
+                        help="a small version of every suite (about a minute on 2 cores, compiling "
+                             "included)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
                        help="run the shards on a Dask LocalCluster of N worker processes")
