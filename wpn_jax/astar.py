@@ -376,8 +376,8 @@ def _options(shape, diagonal_cost, corner_cutting, weight, greedy,
 
 
 def _read_only(arr: np.ndarray) -> np.ndarray:
-    """A read-only view. numba compiles a kernel once per argument writability (seconds
-    each, cold), and the waypoint loop's callback hands over read-only views of JAX
+    """A read-only view. numba compiles a kernel again for each writability of its
+    arguments, and the waypoint loop's callback hands over read-only views of JAX
     buffers: every input array reaches the kernels read-only, so each compiles once."""
     view = arr.view()
     view.flags.writeable = False
