@@ -25,7 +25,8 @@ expanded by all A* calls of a query, ``metrics.search_pct``). Then, on the same 
   and per kind with the other kind as measured.
 
 ``--figure`` (default docs/figures/wpn_search_split.png): the groups' points stacked, for
-A* and WPN.
+A* and WPN. ``--stalls-figure`` (default docs/figures/wpn_stalls.png): 8 stalled house
+queries drawn at random (seed 0), with WPN's waypoints, path and searched cells.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numpy as np
 import wpn as wpn_benchmark  # benchmarks/wpn.py, beside this script: its maps and weights
 from matplotlib.figure import Figure
 
-from wpn_jax import astar, config, metrics, planners, wpn
+from wpn_jax import astar, config, metrics, planners, viz, wpn
 
 GROUPS = ("unsolvable", "reached", "stalled")
 BASELINES = {"WA*-1.5": dict(weight=1.5), "WA*-2": dict(weight=2.0),
@@ -90,12 +91,25 @@ def split_figure(points: dict[str, dict], lines: dict[str, float], title: str) -
     return fig
 
 
+def stalls_figure(grids, starts, goals, result, queries, columns: int = 4) -> Figure:
+    """WPN's runs on ``queries`` (indices into the batch of ``result``), one panel each."""
+    rows = -(-len(queries) // columns)
+    fig = Figure(figsize=(3.0 * columns, 3.2 * rows), layout="constrained")
+    for ax, i in zip(fig.subplots(rows, columns, squeeze=False).flat, queries, strict=False):
+        viz.draw_query(ax, grids[i], starts[i], goals[i], **viz.wpn_panel(result, i),
+                       title=f"query {i}: {result.num_waypoints[i]} waypoints, "
+                             f"{100 * result.expanded[i] / grids[i].size:.1f}% searched")
+    fig.suptitle("WPN stalled (a waypoint repeated), then its final A* searched", fontsize=10)
+    return fig
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--weights", action="append", default=None,
                     help="weights or run directory (repeat to bag several)")
     ap.add_argument("--maps", type=int, default=1500)
     ap.add_argument("--figure", default="docs/figures/wpn_search_split.png")
+    ap.add_argument("--stalls-figure", default="docs/figures/wpn_stalls.png")
     args = ap.parse_args()
     dirs = args.weights or ["weights/mixed64"]
 
@@ -108,7 +122,7 @@ def main():
     print(f"{n} maps {size}x{size}; WPN: {len(kernel.members)} kernels, {loop}")
 
     ref = astar.plan_batch(grids, starts, goals, max_path_len=cells, return_masks=False)
-    res = wpn.plan_batch(kernel, grids, starts, goals, **loop, return_paths=False)
+    res = wpn.plan_batch(kernel, grids, starts, goals, **loop, return_masks=True)
     final = astar.plan_batch(grids, res.last_waypoint, goals, max_path_len=0, return_masks=False)
     if not np.array_equal(res.success, ref.success):
         raise SystemExit("WPN's success differs from A*'s: the split below would not hold")
@@ -171,6 +185,13 @@ def main():
         title = (f"{n} unseen {size}x{size} maps: A* {ref_pct:.2f}%, WPN {wpn_pct:.2f}% "
                  f"(half of A*'s: {target:.2f}%)")
         split_figure(split, lines, title).savefig(path, dpi=120)
+        print(f"wrote {path}")
+    if args.stalls_figure:
+        stalled = np.flatnonzero(groups["house", "stalled"])
+        drawn = np.random.default_rng(0).choice(stalled, min(8, len(stalled)), replace=False)
+        path = Path(args.stalls_figure)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        stalls_figure(grids, starts, goals, res, sorted(drawn)).savefig(path, dpi=90)
         print(f"wrote {path}")
 
 
