@@ -7,11 +7,15 @@ Maps: the generalized suite's first ``--maps`` unseen 64x64 maps
 One query per map, unreachable ones kept (even A* fails them). Planners, one run side by
 side on the same batch: A* (``planners.get_planner("A*")``), WPN-view and WPN-map (one
 kernel, ``--max-it`` 20), WPN (a bag of the ``--bag-models`` kernels, default the
-config's ``eval.bag_models``, of every ``--weights`` directory, ``--bag-max-it`` 10),
-bagging (the same bag, single shot, ``--bagging-steps-per-side``).
-WPN-view / WPN-map use the first directory's kernels. Each waypoint planner runs twice:
-with its path's loops erased (the default, ``eval.wpn_erase_loops``) and with them kept
-(the paper's joined path; rows "..., loops kept"). ``--weights`` takes a training run
+config's ``eval.bag_models``, of every ``--weights`` directory, with the config's loop:
+``eval.wpn_max_it`` 80, a waypoint every ``eval.wpn_waypoint_every`` 4 steps of the
+winner's trace, legal moves only; ``--bag-max-it`` and ``--bag-waypoint-every`` change
+the first two), "WPN, the paper's loop" (the same bag, max_it 10, the end cell the only
+waypoint, the paper's greedy moves), bagging (the same bag, single shot,
+``--bagging-steps-per-side``). WPN-view / WPN-map use the first directory's kernels.
+Each waypoint planner runs twice: with its path's loops erased (the default,
+``eval.wpn_erase_loops``) and with them kept (the paper's joined path; rows "..., loops
+kept"). ``--weights`` takes a training run
 directory or an exported weights folder, anything ``checkpoint.load_kernels`` reads.
 
 Measures: success rate; success as % of A*'s; path excess % (``metrics.path_excess_pct``
@@ -78,17 +82,17 @@ def timed(planner, grids, starts, goals):
     return planner(grids, starts, goals), first
 
 
-def save_figure(path, kernel, max_it, grids, starts, goals, title):
+def save_figure(path, kernel, loop, grids, starts, goals, title):
     """WPN vs A* on the house query (second half) where WPN, with >= 2 waypoints, saved
-    the most search."""
+    the most search; ``loop``: ``wpn.plan_batch``'s keywords."""
     house = range((len(grids) + 1) // 2, len(grids))  # uniform maps first, ceil(n / 2)
     args = grids[house.start:], starts[house.start:], goals[house.start:]
-    res = wpn.plan_batch(kernel, *args, max_it=max_it, return_paths=False)
+    res = wpn.plan_batch(kernel, *args, **loop, return_paths=False)
     ref = astar.plan_batch(*args, max_path_len=0, return_masks=False)
     saved = np.where(res.success & (res.num_waypoints >= 2), ref.expanded - res.expanded, -1)
     i = house.start + int(np.argmax(saved))
-    one = wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
-                         max_it=max_it, return_masks=True)
+    one = wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1], **loop,
+                         return_masks=True)
     ref = astar.plan(grids[i], starts[i], goals[i], return_masks=True)
     n_wp = int(one.num_waypoints[0])
     path = Path(path)
@@ -104,17 +108,18 @@ def save_figure(path, kernel, max_it, grids, starts, goals, title):
     print(f"wrote {path} (query {i})")
 
 
-def save_loops_figure(path, kernel, max_it, grids, starts, goals, title):
+def save_loops_figure(path, kernel, loop, grids, starts, goals, title):
     """The joined path (loops kept) beside the same run's path with its loops erased, on
     the house query where erasing them saved the most length."""
+    loop = {k: v for k, v in loop.items() if k != "erase_loops"}
     house = slice((len(grids) + 1) // 2, len(grids))
-    res = wpn.plan_batch(kernel, grids[house], starts[house], goals[house], max_it=max_it,
+    res = wpn.plan_batch(kernel, grids[house], starts[house], goals[house], **loop,
                          return_paths=False)
     saved = np.full(len(res.success), -1.0)
     saved[res.success] = res.joined_length[res.success] - res.length[res.success]
     i = house.start + int(np.argmax(saved))
     one = {erase: wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
-                                 max_it=max_it, erase_loops=erase, return_masks=True)
+                                 **loop, erase_loops=erase, return_masks=True)
            for erase in (False, True)}
     optimal = astar.plan(grids[i], starts[i], goals[i]).length
     path = Path(path)
@@ -133,7 +138,11 @@ def main():
                     help="weights or run directory (repeat to bag several)")
     ap.add_argument("--maps", type=int, default=1500)
     ap.add_argument("--max-it", type=int, default=20, help="WPN-view / WPN-map")
-    ap.add_argument("--bag-max-it", type=int, default=10, help="WPN (bagging kernel)")
+    ap.add_argument("--bag-max-it", type=int, default=None,
+                    help="WPN's bag rolls out this many steps (default: eval.wpn_max_it)")
+    ap.add_argument("--bag-waypoint-every", type=int, default=None,
+                    help="a waypoint every this many steps of its trace (default: "
+                         "eval.wpn_waypoint_every)")
     ap.add_argument("--bagging-steps-per-side", type=float, default=2.0,
                     help="single-shot bagging rolls out this many x (H + W) steps at most")
     ap.add_argument("--bag-models", nargs="+", default=None, choices=("view", "map"),
@@ -153,18 +162,26 @@ def main():
     # set, WPN and bagging from the bag of every set's bag_models kernels.
     kernels = {**sets[0], "bag": sets}
     options = config.shared_eval_config()
-    options.wpn_kernel_max_it, options.wpn_max_it = args.max_it, args.bag_max_it
+    options.wpn_kernel_max_it = args.max_it
+    options.wpn_max_it = args.bag_max_it or options.wpn_max_it
+    options.wpn_waypoint_every = args.bag_waypoint_every or options.wpn_waypoint_every
     options.steps_per_side = args.bagging_steps_per_side
     options.bag_models = tuple(args.bag_models or options.bag_models)
+    paper = options.copy_and_resolve_references()  # the paper's loop for the bag
+    paper.wpn_max_it = paper.wpn_waypoint_every = 10
+    paper.wpn_legal_moves_only = False
     names = ["A*"] + [n for n, needs in (("WPN-view", {"view"}), ("WPN-map", {"map", "cae"}))
                       if needs <= set(sets[0])] + ["WPN", "bagging"]
     entries = [(name, planners.get_planner(name, kernels, options)) for name in names]
+    entries.append(("WPN, the paper's loop", planners.get_planner("WPN", kernels, paper)))
     # The paper's joined paths beside them: the same loops, loops kept.
-    kept = options.copy_and_resolve_references()
-    kept.wpn_erase_loops = False
+    kept, paper_kept = (opts.copy_and_resolve_references() for opts in (options, paper))
+    kept.wpn_erase_loops = paper_kept.wpn_erase_loops = False
     entries += [(f"{name}, loops kept", planners.get_planner(name, kernels, kept))
                 for name in names if name.startswith("WPN")]
-    bagged = planners.bag_kernel(kernels, options.bag_models)
+    entries.append(("WPN, the paper's loop, loops kept",
+                    planners.get_planner("WPN", kernels, paper_kept)))
+    bagged, bag_loop = planners.waypoint_kernel("WPN", kernels, options)
     grids, starts, goals = test_maps(args.maps)
     print(f"{len(grids)} maps {SIZE}x{SIZE}; WPN bag: {len(bagged.members)} kernels of "
           f"{', '.join(map(str, dirs))}; occupancy {metrics.occupancy_pct(grids):.1f}%")
@@ -216,11 +233,11 @@ def main():
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     if args.figure:
-        save_figure(args.figure, bagged, args.bag_max_it, grids, starts, goals, "WPN")
+        save_figure(args.figure, bagged, bag_loop, grids, starts, goals, "WPN")
     if args.loops_figure and "WPN-map" in names:
-        save_loops_figure(args.loops_figure, planners.waypoint_kernel("WPN-map", kernels,
-                                                                      options)[0],
-                          args.max_it, grids, starts, goals, "WPN-map")
+        save_loops_figure(args.loops_figure, *planners.waypoint_kernel("WPN-map", kernels,
+                                                                       options),
+                          grids, starts, goals, "WPN-map")
 
 
 if __name__ == "__main__":

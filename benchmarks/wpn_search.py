@@ -1,12 +1,14 @@
 """Where WPN's search goes, beside A*'s, and what a search of half A*'s asks of its kernels.
 
     python benchmarks/wpn_search.py --weights weights/mixed64 --weights weights/house64 \
-        --weights weights/uniform64 --weights weights/block64 [--maps 1500] [--figure PATH]
+        --weights weights/uniform64 --weights weights/block64 [--maps 1500] [--paper-loop]
+        [--figure PATH] [--stalls-figure PATH]
 
 The maps and the planner of benchmarks/wpn.py: the generalized suite's first ``--maps``
 unseen 64x64 maps, half uniform, half house, one query each; WPN is the bag of the
-``eval.bag_models`` kernels of every ``--weights`` set, as eval.py runs it. Every query
-falls in one group per map kind:
+``eval.bag_models`` kernels of every ``--weights`` set, as eval.py runs it, or with
+``--paper-loop`` as the paper runs it (max_it 10, the end cell the only waypoint, the
+paper's greedy moves). Every query falls in one group per map kind:
 
 - unsolvable: A* fails, and every complete planner searches all of the start's side
   (WPN's final A* too);
@@ -108,12 +110,17 @@ def main():
     ap.add_argument("--weights", action="append", default=None,
                     help="weights or run directory (repeat to bag several)")
     ap.add_argument("--maps", type=int, default=1500)
+    ap.add_argument("--paper-loop", action="store_true",
+                    help="the paper's waypoint loop instead of eval.wpn_*'s")
     ap.add_argument("--figure", default="docs/figures/wpn_search_split.png")
     ap.add_argument("--stalls-figure", default="docs/figures/wpn_stalls.png")
     args = ap.parse_args()
     dirs = args.weights or ["weights/mixed64"]
 
     options = config.shared_eval_config()
+    if args.paper_loop:
+        options.wpn_max_it = options.wpn_waypoint_every = 10
+        options.wpn_legal_moves_only = False
     weight_sets = wpn_benchmark.weight_sets(dirs, None)
     kernel, loop = planners.waypoint_kernel("WPN", {"bag": weight_sets}, options)
     grids, starts, goals = wpn_benchmark.test_maps(args.maps)

@@ -55,17 +55,26 @@ def eval_config() -> ml_collections.ConfigDict:
     c.shard_size = 250
     # Learned planners. Single-shot rollouts (view, map, bagging) stop after
     # steps_per_side * (H + W) steps at most; WPN's global kernel rolls out wpn_max_it
-    # steps per waypoint (the paper: 10 for the bag), WPN-view / WPN-map wpn_kernel_max_it
-    # (the paper: 20). The bag: the bag_models kernels of these configs' shipped weights
-    # (weights/<name>), config by config in this order (ties go to the earliest). View
-    # kernels only: on the 1,500 64x64 benchmark maps (benchmarks/wpn.py; loops kept) the
+    # steps per iteration (the paper: 10 for the bag; below), WPN-view / WPN-map
+    # wpn_kernel_max_it (the paper: 20). The bag: the bag_models kernels of these configs'
+    # shipped weights (weights/<name>), config by config in this order (ties go to the
+    # earliest). View kernels only: with the paper's loop, on the 1,500 64x64 benchmark
+    # maps (benchmarks/wpn.py; loops kept) the
     # 4 view kernels gave WPN 12.3% path excess and 5.73% search at 9.4x A*'s time, the 4 view
     # + 2 map kernels 11.9% and 5.62% at 37.3x (each map kernel encodes every map with
     # its CAE), mixed64's view + map kernels alone 18.3% and 5.57% at 19.2x (house64's
     # kernels then of hidden size 8; at 32, the 4 view kernels: 12.3%, 5.71%, 9.5x).
     c.steps_per_side = 2.0
-    c.wpn_max_it = 10
+    c.wpn_max_it = 80
     c.wpn_kernel_max_it = 20
+    # Not in the paper: WPN's bag rolls out wpn_max_it steps, and its winner's cells every
+    # wpn_waypoint_every steps are waypoints (A* joins nearby cells only), with each kernel
+    # taking its greedy move among those that are not refused (wpn_legal_moves_only).
+    # benchmarks/wpn.py: search 4.25% against A*'s 8.62% at 19.7x A*'s time, where the
+    # paper's loop (max_it 10, waypoint_every 10, legal_moves_only False) searched 5.71% at
+    # 11.0x; every 4 steps 4.20% but slower (benchmarks/README.md, "WPN").
+    c.wpn_waypoint_every = 6
+    c.wpn_legal_moves_only = True
     # Not in the paper: the loops of WPN's joined segments are cut out of its path (no
     # extra search; benchmarks/wpn.py: path excess 23.4% -> 10.4% for WPN-map, 12.3% ->
     # 7.5% for WPN). False: the paper's joined path.

@@ -167,21 +167,56 @@ def check_erased(res, joined, grids, starts, goals):
             <= joined.length[i] + 1e-9
 
 
-# "bag" holds the map kernel too; on its own it runs in the batch test below.
+# "bag" holds the map kernel too; on its own it runs in the batch test below. Loops: the
+# paper's (max_it 3, the end cell the only waypoint) and WPN's default kind (a waypoint
+# every 2 steps of a 6-step trace, legal moves only).
+LOOPS = [dict(max_it=3), dict(max_it=6, waypoint_every=2, legal_moves_only=True)]
+
+
 @pytest.mark.parametrize("name", ["towards", "view", "bag"])
 def test_paths_legal_and_reach_goal_whenever_reachable(kernels, name):
     @settings(max_examples=6, deadline=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
     @given(seed=st.integers(0, 10**6), fill=st.sampled_from([0.0, 0.2, 0.35]),
-           max_it=st.sampled_from([3]))
-    def prop(seed, fill, max_it):
+           loop=st.sampled_from(LOOPS))
+    def prop(seed, fill, loop):
         grids, starts, goals = random_queries(seed, fill)
-        joined = wpn.plan_batch(kernels[name], grids, starts, goals, max_it=max_it,
+        joined = wpn.plan_batch(kernels[name], grids, starts, goals, **loop,
                                 erase_loops=False)
         check_joined(joined, grids, starts, goals)
-        res = wpn.plan_batch(kernels[name], grids, starts, goals, max_it=max_it)
+        res = wpn.plan_batch(kernels[name], grids, starts, goals, **loop)
         check_erased(res, joined, grids, starts, goals)
     prop()
+
+
+@pytest.mark.parametrize("every, waypoints", [
+    (None, [[0, 6]]), (6, [[0, 6]]), (4, [[0, 4], [0, 6]]), (2, [[0, 2], [0, 4], [0, 6]]),
+    (1, [[0, k] for k in range(1, 7)]),
+])
+def test_waypoints_every_few_steps_of_the_trace(kernels, every, waypoints):
+    # On an empty row the towards-goal kernel walks east one cell a step: after 6 steps it
+    # is at column 6, the goal one step further, reached in the next rollout.
+    grid = np.zeros((1, 1, 8), bool)
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[0, 0]]), np.array([[0, 7]]),
+                         max_it=6, waypoint_every=every)
+    assert res.waypoints[0, : res.num_waypoints[0]].tolist() == waypoints
+    assert res.success[0] and res.kernel_reached[0] and res.length[0] == 7
+    assert wpn.waypoint_steps(6, every or 6) == tuple(w[1] for w in waypoints)
+
+
+def test_a_repeated_cell_inside_the_trace_is_passed_over_a_repeated_end_stops(kernels):
+    # The wall of test_repeated_waypoint_ends_the_loop: the kernel's 4 steps end at
+    # (4, 1), (4, 2), (4, 2), (4, 2) (it pushes into the wall). With a waypoint every step,
+    # (4, 1) and (4, 2) are waypoints, the third cell repeats (4, 2) and is passed over,
+    # and the last repeats it too: the loop stops there, the final A* goes round the wall.
+    grid = np.zeros((1, 9, 9), bool)
+    grid[0, 1:8, 3] = True
+    start, goal = np.array([[4, 0]]), np.array([[4, 8]])
+    res = wpn.plan_batch(kernels["towards"], grid, start, goal, max_it=4, waypoint_every=1)
+    assert res.waypoints[0, : res.num_waypoints[0]].tolist() == [[4, 1], [4, 2]]
+    assert not res.kernel_reached[0] and res.iterations == 1
+    assert res.success[0] and res.length[0] == pytest.approx(
+        2 + dijkstra(grid[0], (4, 2), (4, 8)))
 
 
 def test_kernel_reaching_goal_gives_its_straight_line(kernels):
@@ -246,10 +281,12 @@ def test_planners_erase_loops_as_the_config_says(kernels):
     view = training.create_model(config.load_config("smoke"), "view")
     for erase in (True, False):
         options.wpn_erase_loops = erase
-        for name, max_it in (("WPN-view", options.wpn_kernel_max_it),
-                             ("WPN", options.wpn_max_it)):
-            _, loop = planners.waypoint_kernel(name, {"view": view}, options)
-            assert loop == {"max_it": max_it, "erase_loops": erase}
+        _, loop = planners.waypoint_kernel("WPN-view", {"view": view}, options)
+        assert loop == {"max_it": options.wpn_kernel_max_it, "erase_loops": erase}
+        _, loop = planners.waypoint_kernel("WPN", {"view": view}, options)
+        assert loop == {"max_it": options.wpn_max_it, "erase_loops": erase,
+                        "waypoint_every": options.wpn_waypoint_every,
+                        "legal_moves_only": options.wpn_legal_moves_only}
 
 
 def test_max_waypoints_bounds_the_loop(kernels):
@@ -292,18 +329,19 @@ def test_bagging_rule_on_hand_made_traces():
     assert wpn.bag_winner(traces, np.array([goal, goal])).tolist() == [1, 1]
 
 
-def test_batch_equals_one_map_at_a_time(kernels):
+@pytest.mark.parametrize("loop", LOOPS)
+def test_batch_equals_one_map_at_a_time(kernels, loop):
     # 64 maps: the loop rolls out at batch sizes 64 and 16 (only the active maps once few
     # are left), so this also checks that gathering and scattering them changes nothing.
     assert wpn.batch_levels(64) == (64, 16)
     grids, starts, goals = random_queries(7, 0.25, batch=64)
     kernel = wpn.bag([kernels["towards"], kernels["map"]])  # one LSTM: fewer compiles
-    batch = wpn.plan_batch(kernel, grids, starts, goals, max_it=3, return_masks=True)
+    batch = wpn.plan_batch(kernel, grids, starts, goals, **loop, return_masks=True)
     assert (batch.num_waypoints > 0).any() and batch.iterations > 1
     # The maps that stayed longest (rolled out in the small level) and the first one.
     for i in [0, *np.argsort(-batch.num_waypoints, kind="stable")[:3]]:
         one = wpn.plan_batch(kernel, grids[i:i + 1], starts[i:i + 1], goals[i:i + 1],
-                             max_it=3, return_masks=True)
+                             **loop, return_masks=True)
         assert one.success[0] == batch.success[i] and one.length[0] == batch.length[i]
         k = one.num_waypoints[0]
         assert k == batch.num_waypoints[i]
@@ -411,6 +449,12 @@ def test_planners(kernels):
     (lambda k, g: wpn.plan_batch("A*", g, [[0, 0]], [[1, 1]], max_it=2), "kernel"),
     (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, erase_loops="yes"),
      "erase_loops"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, waypoint_every=0),
+     "waypoint_every"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, waypoint_every=3),
+     "waypoint_every must be at most max_it"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, legal_moves_only=1),
+     "legal_moves_only"),
     (lambda k, g: wpn.bag([]), "bag"),
 ])
 def test_bad_inputs_raise_clear_errors(kernels, call, match):

@@ -151,8 +151,9 @@ def _fill_blocked(grid, blocked, wp):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq):
-    """Update g and parent of p's improvable neighbours and fill their keys into ck, cq.
+def _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq, new_at):
+    """Update g and parent of p's improvable neighbours and fill their keys into ck, cq;
+    new ones go to the generated list ``ws[7]`` from ``new_at`` on.
 
     Returns (how many, index of the smallest key, how many were new).
     """
@@ -179,6 +180,7 @@ def _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq):
             if ng >= g[q]:
                 continue
         else:
+            ws[7][new_at + new] = q  # the cells generated so far, for the masks
             new += 1
         g[q] = ng
         parent[q] = p
@@ -205,6 +207,7 @@ def _search(ws, wp, s, t, opts):
     t_rc, inv_wp = (t // wp, t % wp), 1.0 / wp
     g[s] = 0.0
     mark[s] = closed | 1
+    ws[7][0] = s
     hkey[0], hidx[0], hkey[1] = 0, s, _KEY_MAX
     ck, cq = np.empty(8, np.int64), np.empty(8, np.int64)
     n, expanded, generated = 1, 0, 1
@@ -217,7 +220,8 @@ def _search(ws, wp, s, t, opts):
         expanded += 1
         if p == t:
             return True, expanded, generated, closed
-        m, best, new = _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq)
+        m, best, new = _relax_children(p, wp, inv_wp, t_rc, opts, ws, closed, ck, cq,
+                                       generated)
         generated += new
         if m == 0:
             n = _pop_root(hkey, hidx, n)
@@ -262,14 +266,16 @@ def _walk_path(parent, s, t, wp, out):
 
 
 @njit(cache=True, nogil=True)
-def _write_masks(mark, closed, wp, emask, gmask):
-    h, w = emask.shape
-    for r in range(h):
-        row = (r + 1) * wp + 1
-        for c in range(w):
-            m = mark[row + c]
-            emask[r, c] = m == closed
-            gmask[r, c] = (m >> 32) == (closed >> 32)
+def _write_masks(ws, generated, closed, wp, emask, gmask):
+    """Mark the search's generated cells (the first ``generated`` of ``ws[7]``) and the
+    expanded ones among them in the all-False masks: O(generated), not O(H * W), which
+    matters for the waypoint loop's many short segments."""
+    mark, cells = ws[3], ws[7]
+    for j in range(generated):
+        p = cells[j]
+        r, c = p // wp - 1, p % wp - 1
+        gmask[r, c] = True
+        emask[r, c] = mark[p] == closed
 
 
 @njit(cache=True, nogil=True)
@@ -279,7 +285,7 @@ def _plan_one(grid, s, t, opts, ws, want_masks, emask, gmask):
     si, ti = (s[0] + 1) * wp + s[1] + 1, (t[0] + 1) * wp + t[1] + 1
     found, expanded, generated, closed = _search(ws, wp, si, ti, opts)
     if want_masks:
-        _write_masks(ws[3], closed, wp, emask, gmask)
+        _write_masks(ws, generated, closed, wp, emask, gmask)
     if not found:
         return False, np.inf, np.empty((0, 2), np.int32), expanded, generated
     path = np.empty((_walk_path(ws[2], si, ti, wp, np.empty((0, 2), np.int32)), 2), np.int32)
@@ -303,7 +309,7 @@ def _plan_many(grids, starts, goals, active, opts, ws, want_masks, success, leng
         ti = (goals[i, 0] + 1) * wp + goals[i, 1] + 1
         found, expanded[i], generated[i], closed = _search(ws, wp, si, ti, opts)
         if want_masks:
-            _write_masks(ws[3], closed, wp, emask[i], gmask[i])
+            _write_masks(ws, generated[i], closed, wp, emask[i], gmask[i])
         if found:
             success[i] = True
             length[i] = ws[1][ti]
@@ -329,7 +335,7 @@ def _workspace(h: int, w: int) -> tuple:
         # np.empty for the large buffers: untouched pages cost nothing until used.
         ws = (np.ones(size, np.bool_), np.empty(size, np.float64), np.empty(size, np.int32),
               np.zeros(size, np.int64), np.zeros(1, np.int64), np.empty(cap, np.int64),
-              np.empty(cap, np.int32))
+              np.empty(cap, np.int32), np.empty(size, np.int64))
         cache[(h, w)] = ws
     return ws
 
@@ -438,7 +444,7 @@ def plan(grid, start, goal, *, diagonal_cost: float = math.sqrt(2), corner_cutti
     _check_cell("goal", goal, grid)
     h, w = grid.shape
     shape = (h, w) if return_masks else (0, 0)
-    emask, gmask = np.empty(shape, np.bool_), np.empty(shape, np.bool_)
+    emask, gmask = np.zeros(shape, np.bool_), np.zeros(shape, np.bool_)
     found, length, path, expanded, generated = _plan_one(
         *map(_read_only, (grid, start, goal)), options, _workspace(h, w), bool(return_masks),
         emask, gmask)

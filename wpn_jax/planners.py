@@ -164,13 +164,16 @@ def bag_kernel(kernels, models):
 
 def waypoint_kernel(name: str, kernels: dict, options):
     """(global kernel, loop keywords of ``wpn.plan_batch``) of the waypoint planner
-    ``name``: WPN the bag with ``wpn_max_it``; WPN-view / WPN-map one kernel with
-    ``wpn_kernel_max_it`` (also what the partial-map robots plan with); loops erased
+    ``name``: WPN the bag with ``wpn_max_it``, ``wpn_waypoint_every`` and
+    ``wpn_legal_moves_only``; WPN-view / WPN-map one kernel with ``wpn_kernel_max_it`` and
+    the paper's loop otherwise (also what the partial-map robots plan with); loops erased
     unless ``wpn_erase_loops`` is False."""
-    loop = dict(max_it=options.wpn_max_it if name == "WPN" else options.wpn_kernel_max_it,
-                erase_loops=options.wpn_erase_loops)
     if name == "WPN":
+        loop = dict(max_it=options.wpn_max_it, waypoint_every=options.wpn_waypoint_every,
+                    legal_moves_only=options.wpn_legal_moves_only,
+                    erase_loops=options.wpn_erase_loops)
         return bag_kernel(kernels, options.bag_models), loop
+    loop = dict(max_it=options.wpn_kernel_max_it, erase_loops=options.wpn_erase_loops)
     return {"WPN-view": _view, "WPN-map": _map}[name](kernels), loop
 
 

@@ -31,7 +31,7 @@ Partial maps: with ``known`` (B, H, W) the features see unknown cells as blocked
 planner's imagination on the known map only).
 
 ``legal_moves_only=True`` is not the paper's rule: the greedy action is taken among the
-moves that would not be refused (for experiments on why kernels get stuck).
+moves that would not be refused (WPN's bag uses it: ``eval.wpn_legal_moves_only``).
 
 ``rollout`` validates its inputs in Python (raising :class:`PlanningInputError`) and calls
 one jitted function: it compiles once per shape and static argument (``step_fn``,
@@ -75,7 +75,8 @@ class RolloutResult:
 @struct.dataclass
 class _State:
     cell: jax.Array  # (B, 2) int32
-    visits: jax.Array  # (B, H, W) int32
+    visited: jax.Array  # (B, T + 1) int32 flat cell (row * W + col) after each step, -1 once
+    # stopped: each map's visits, counted against it, without carrying an (H, W) map
     done: jax.Array  # (B,) bool
     reached: jax.Array  # (B,) bool
     stuck: jax.Array  # (B,) bool
@@ -131,15 +132,16 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
         unknown = ~known if block_unknown_moves else None
     move_fn = jax.vmap(move) if unknown is None else jax.vmap(
         lambda g, c, a, u: move(g, c, a, u))
-    batch = jnp.arange(num_maps)
+    width = grids.shape[2]
 
     at_goal = jnp.all(starts == goals, axis=1)
-    visits = jnp.zeros(grids.shape, jnp.int32).at[batch, starts[:, 0], starts[:, 1]].set(1)
-    init = _State(cell=starts, visits=visits, done=at_goal, reached=at_goal,
+    visited = jnp.full((num_maps, max_steps + 1), -1, jnp.int32).at[:, 0].set(
+        starts[:, 0] * width + starts[:, 1])
+    init = _State(cell=starts, visited=visited, done=at_goal, reached=at_goal,
                   stuck=jnp.zeros(num_maps, bool), steps=jnp.zeros(num_maps, jnp.int32),
                   carry=carry)
 
-    def step(state: _State):
+    def step(state: _State, t):
         feats = feature_fn(*feature_args, state.cell, goals)
         new_carry, logits = step_fn(params, state.carry, feats)
         if logits.shape != (num_maps, NUM_ACTIONS):
@@ -156,23 +158,25 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
         moved = move_fn(grids, state.cell, action, *extra)
         active = ~state.done
         cell = jnp.where(active[:, None], moved, state.cell)
-        visits = state.visits.at[batch, cell[:, 0], cell[:, 1]].add(active.astype(jnp.int32))
+        flat = cell[:, 0] * width + cell[:, 1]
+        visited = state.visited.at[:, t + 1].set(jnp.where(active, flat, -1))
         reached = active & jnp.all(cell == goals, axis=1)
-        count = visits[batch, cell[:, 0], cell[:, 1]]
+        count = jnp.sum(visited == flat[:, None], axis=1)
         stuck = active & ~reached & (count >= stuck_visits)
-        new = _State(cell=cell, visits=visits, done=state.done | reached | stuck,
+        new = _State(cell=cell, visited=visited, done=state.done | reached | stuck,
                      reached=state.reached | reached, stuck=state.stuck | stuck,
                      steps=state.steps + active.astype(jnp.int32),
                      carry=_freeze(active, new_carry, state.carry))
         return new, jnp.where(active, action, -1)
 
-    def body(state: _State, _):
+    def body(state: _State, t):
         # No lax.cond to skip the policy once every map has stopped: measured 4-40x slower on
-        # 1500 64x64 maps (the branches seem to copy the (B, H, W) visit counts each step).
-        state, action = step(state)
+        # 1500 64x64 maps (the branches seemed to copy the (B, H, W) visit counts each step,
+        # which the state held then).
+        state, action = step(state, t)
         return state, (state.cell, action)
 
-    final, (cells, actions) = jax.lax.scan(body, init, None, length=max_steps)
+    final, (cells, actions) = jax.lax.scan(body, init, jnp.arange(max_steps))
     trace = jnp.concatenate([starts[:, None], jnp.swapaxes(cells, 0, 1)], axis=1)
     return RolloutResult(trace=trace, steps=final.steps, reached=final.reached,
                          stuck=final.stuck, final=final.cell, actions=actions.T,

@@ -18,6 +18,13 @@ start and the current one included) or it holds ``max_waypoints`` waypoints; oth
 skipped) plans current -> next. After the loop a final A* (on the host, in float64) plans
 the last waypoint -> goal, so WPN succeeds whenever A* does.
 
+Waypoints along the trace (not in the paper; ``waypoint_every < max_it``): the winner's
+cells every ``waypoint_every`` steps are waypoints too, in order, each planned to by its
+own A* call; one that repeats an earlier waypoint is passed over, and only a repeated end
+cell (or the goal) stops the map. A long rollout then decides where to go while A* only
+joins nearby cells: with the shipped bag, max_it 80 and a waypoint every 6 steps searched
+4.25% of the 64x64 benchmark maps against the paper's loop's 5.71% (benchmarks/wpn.py).
+
 Loops (not in the paper; ``erase_loops=False`` keeps them): the joined path revisits a
 cell whenever the kernel walked into a dead end and came back, and each revisit's loop
 is cut out as the path is joined (keep the path up to the cell's first visit, go on from
@@ -177,7 +184,8 @@ def bag_winner(traces, goals) -> jax.Array:
     return jnp.argmin(key, axis=0).astype(jnp.int32)
 
 
-def _member_traces(groups, latents, grids, starts, goals, known, max_steps):
+def _member_traces(groups, latents, grids, starts, goals, known, max_steps,
+                   legal_moves_only=False):
     """Every member's rollout trace from ``starts``: (M, B, max_steps + 1, 2)."""
     num_maps = starts.shape[0]
     traces, indices = [], []
@@ -188,7 +196,8 @@ def _member_traces(groups, latents, grids, starts, goals, known, max_steps):
             carry = (carry, latent) if group.with_latent else carry
             return rollout.rollout_body(group.step_fn, params, carry, grids, starts, goals,
                                         known, max_steps=max_steps,
-                                        block_unknown_moves=known is not None).trace
+                                        block_unknown_moves=known is not None,
+                                        legal_moves_only=legal_moves_only).trace
         size = len(group.indices)
         if group.with_latent:
             traces.append(jax.vmap(one)(group.params, latent))
@@ -333,8 +342,18 @@ def batch_levels(num_maps: int) -> tuple[int, ...]:
     return tuple(sizes)
 
 
-def _propose(groups, latents, maps, cur, goals, known, active, max_it):
-    """The bag's end cell from every active map's current cell, (B, 2); others keep cur."""
+def waypoint_steps(max_it: int, waypoint_every: int) -> tuple[int, ...]:
+    """Steps of the bag's trace that become waypoints: every ``waypoint_every``-th, and
+    the last (step ``max_it``)."""
+    return tuple(range(waypoint_every, max_it, waypoint_every)) + (max_it,)
+
+
+def _propose(groups, latents, maps, cur, goals, known, active, max_it, waypoint_every,
+             legal_moves_only):
+    """The bag's trace cells at ``waypoint_steps`` from every active map's current cell,
+    (B, K, 2), the end cell last; other maps get cur."""
+    steps = np.array(waypoint_steps(max_it, waypoint_every))
+    stay = jnp.broadcast_to(cur[:, None], (cur.shape[0], len(steps), 2))
     num_maps = cur.shape[0]
     n_active = active.sum()
 
@@ -349,11 +368,13 @@ def _propose(groups, latents, maps, cur, goals, known, active, max_it):
             lats = tuple(None if x is None else x[:, idx] if size < num_maps else x
                          for x in latents)
             traces = _member_traces(groups, lats, pick(maps), pick(cur), pick(goals),
-                                    None if known is None else pick(known), max_it)
-            nxt = traces[bag_winner(traces, pick(goals)), jnp.arange(size), -1]
+                                    None if known is None else pick(known), max_it,
+                                    legal_moves_only)
+            win = bag_winner(traces, pick(goals))
+            nxt = traces[win[:, None], jnp.arange(size)[:, None], steps[None]]
             if size == num_maps:
-                return jnp.where(valid[:, None], nxt, cur)
-            return cur.at[jnp.where(valid, idx, num_maps)].set(nxt, mode="drop")
+                return jnp.where(valid[:, None, None], nxt, stay)
+            return stay.at[jnp.where(valid, idx, num_maps)].set(nxt, mode="drop")
         return run
 
     sizes = batch_levels(num_maps)
@@ -365,7 +386,7 @@ def _propose(groups, latents, maps, cur, goals, known, active, max_it):
 
 
 def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_waypoints,
-               erase_loops):
+               erase_loops, waypoint_every, legal_moves_only):
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
     shared = grids.ndim == 2
@@ -378,8 +399,9 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
     def cond(s: _LoopState):
         return jnp.any(s.active) & (s.it < max_waypoints)
 
-    def body(s: _LoopState):
-        nxt = _propose(groups, latents, maps, s.cur, goals, known, s.active, max_it)
+    def to_waypoint(s: _LoopState, nxt, last):
+        """A* from the current waypoint to ``nxt`` (B, 2), the trace's next proposed cell;
+        ``last``: it is the trace's end."""
         reached = jnp.all(nxt == goals, axis=1)
         repeat = s.order[batch, nxt[:, 0], nxt[:, 1]] >= 0
         go_on = s.active & ~reached & ~repeat
@@ -389,16 +411,28 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
         count = s.count + advance
         old = s.order[batch, nxt[:, 0], nxt[:, 1]]
         order = s.order.at[batch, nxt[:, 0], nxt[:, 1]].set(jnp.where(advance, count, old))
-        return _LoopState(
+        # A repeated cell inside the trace is passed over; a repeated end stops the map.
+        goes_on = advance | (repeat & jnp.logical_not(last))
+        return s.replace(
             cur=jnp.where(advance[:, None], nxt, s.cur), order=order, count=count,
-            active=advance & (count < max_waypoints),
+            active=s.active & ~reached & goes_on & (count < max_waypoints),
             kernel_reached=s.kernel_reached | (s.active & reached),
             straight=s.straight + straight, diagonal=s.diagonal + diagonal,
             trail=None if s.trail is None else _extend_trail(s.trail, res.path, res.path_len,
                                                              advance),
             expanded=s.expanded | (res.expanded_mask & go_on[:, None, None]),
-            generated=s.generated | (res.generated_mask & go_on[:, None, None]),
-            it=s.it + 1)
+            generated=s.generated | (res.generated_mask & go_on[:, None, None]))
+
+    def body(s: _LoopState):
+        proposed = _propose(groups, latents, maps, s.cur, goals, known, s.active, max_it,
+                            waypoint_every, legal_moves_only)
+        last = proposed.shape[1] - 1
+        if last == 0:  # the paper's loop: the end cell alone
+            s = to_waypoint(s, proposed[:, 0], True)
+        else:
+            s = jax.lax.fori_loop(0, last + 1,
+                                  lambda k, s: to_waypoint(s, proposed[:, k], k == last), s)
+        return s.replace(it=s.it + 1)
 
     order = jnp.full((num_maps, height, width), -1, jnp.int32)
     order = order.at[batch, starts[:, 0], starts[:, 1]].set(0)
@@ -416,8 +450,9 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
     return jax.lax.while_loop(cond, body, init)
 
 
-_loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints", "erase_loops"))
-_traces = jax.jit(_member_traces, static_argnames=("max_steps",))
+_loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints", "erase_loops",
+                                             "waypoint_every", "legal_moves_only"))
+_traces = jax.jit(_member_traces, static_argnames=("max_steps", "legal_moves_only"))
 
 
 def cache_size() -> int:
@@ -432,6 +467,12 @@ def _check_int(name, value, minimum):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise PlanningInputError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def _check_bool(name, value):
+    if not isinstance(value, (bool, np.bool_)):
+        raise PlanningInputError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _check_inputs(kernel, grids, starts, goals, known):
@@ -493,25 +534,34 @@ def _latents(kernel, grids, known, n):
 
 
 def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_it: int,
+               waypoint_every: int | None = None, legal_moves_only: bool = False,
                max_waypoints: int | None = None, erase_loops: bool = True,
                return_masks: bool = False, return_paths: bool = True) -> WpnResult:
     """WPN on N queries (module docstring). ``grids`` (N, H, W) or one shared (H, W) bool
     map, ``starts`` / ``goals`` (N, 2) (row, col); ``known`` optional (N, H, W) bool
-    (then ``grids`` is the belief). ``max_waypoints`` defaults to H*W (no extra bound:
-    waypoints never repeat). ``erase_loops=False`` returns the joined path as the paper
-    does, loops kept. ``return_paths=False`` skips building the paths (with loops kept,
-    that is one more A* per segment on the host), for metrics that need lengths and
+    (then ``grids`` is the belief). ``waypoint_every`` (1 to ``max_it``) defaults to
+    ``max_it``: the trace's end cell alone is a waypoint, as in the paper.
+    ``legal_moves_only=True``: the kernels take their greedy move among those that would
+    not be refused (``rollout.rollout``). ``max_waypoints`` defaults to H*W (no extra
+    bound: waypoints never repeat). ``erase_loops=False`` returns the joined path as the
+    paper does, loops kept. ``return_paths=False`` skips building the paths (with loops
+    kept, that is one more A* per segment on the host), for metrics that need lengths and
     counts only.
     """
     max_it = _check_int("max_it", max_it, 1)
-    if not isinstance(erase_loops, (bool, np.bool_)):
-        raise PlanningInputError(f"erase_loops must be True or False, got {erase_loops!r}")
-    erase_loops = bool(erase_loops)
+    waypoint_every = max_it if waypoint_every is None else _check_int("waypoint_every",
+                                                                      waypoint_every, 1)
+    if waypoint_every > max_it:
+        raise PlanningInputError(f"waypoint_every must be at most max_it ({max_it}), got "
+                                 f"{waypoint_every}")
+    erase_loops = _check_bool("erase_loops", erase_loops)
+    legal_moves_only = _check_bool("legal_moves_only", legal_moves_only)
     grids, starts, goals, known = _check_inputs(kernel, grids, starts, goals, known)
     n, (h, w) = len(starts), grids.shape[-2:]
     max_waypoints = h * w if max_waypoints is None else _check_int("max_waypoints",
                                                                    max_waypoints, 1)
-    static = dict(max_it=max_it, max_waypoints=max_waypoints, erase_loops=erase_loops)
+    static = dict(max_it=max_it, max_waypoints=max_waypoints, erase_loops=erase_loops,
+                  waypoint_every=waypoint_every, legal_moves_only=legal_moves_only)
     _precompile(kernel, grids, starts, goals, known, static)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
@@ -642,18 +692,17 @@ def bag_rollout(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_s
     return win, np.asarray(traces)[win, np.arange(n)], time.perf_counter() - began
 
 
-def make_planner(kernel: GlobalKernel, max_it: int, max_waypoints: int | None = None,
-                 erase_loops: bool = True):
+def make_planner(kernel: GlobalKernel, max_it: int, **loop):
     """A planners.Planner running the waypoint loop with ``kernel`` (WPN: a bag, max_it 10
-    in the paper; WPN-view / WPN-map: one kernel, max_it 20); ``erase_loops=False``: the
-    paper's joined paths."""
+    in the paper; WPN-view / WPN-map: one kernel, max_it 20); ``loop``: the other keywords
+    of :func:`plan_batch` (``waypoint_every``, ``legal_moves_only``, ``max_waypoints``,
+    ``erase_loops``)."""
     if not isinstance(kernel, GlobalKernel):
         raise PlanningInputError(f"kernel must be a wpn.GlobalKernel, got {type(kernel).__name__}")
     max_it = _check_int("max_it", max_it, 1)
 
     def planner(grids, starts, goals) -> PlannerOutput:
-        res = plan_batch(kernel, grids, starts, goals, max_it=max_it,
-                         max_waypoints=max_waypoints, erase_loops=erase_loops,
+        res = plan_batch(kernel, grids, starts, goals, max_it=max_it, **loop,
                          return_paths=False)
         final = np.where(res.success[:, None], np.asarray(goals), res.last_waypoint)
         return PlannerOutput(success=res.success, length=res.length, final_cell=final,
