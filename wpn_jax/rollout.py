@@ -75,8 +75,8 @@ class RolloutResult:
 @struct.dataclass
 class _State:
     cell: jax.Array  # (B, 2) int32
-    visited: jax.Array  # (B, T + 1) int32 flat cell (row * W + col) after each step, -1 once
-    # stopped: each map's visits, counted against it, without carrying an (H, W) map
+    visited: jax.Array  # (B, T + 1) int32: the flat cell (row * W + col) after each step,
+    # -1 after the stop; a cell's visits are counted in it (no (H, W) count map to carry)
     done: jax.Array  # (B,) bool
     reached: jax.Array  # (B,) bool
     stuck: jax.Array  # (B,) bool
