@@ -8,7 +8,7 @@ One query per map, unreachable ones kept (even A* fails them). Planners, one run
 side on the same batch: A* (``planners.get_planner("A*")``), WPN-view and WPN-map (one
 kernel, ``--max-it`` 20), WPN (a bag of the ``--bag-models`` kernels, default the
 config's ``eval.bag_models``, of every ``--weights`` directory, with the config's loop:
-``eval.wpn_max_it`` 80, a waypoint every ``eval.wpn_waypoint_every`` 4 steps of the
+``eval.wpn_max_it`` 80, a waypoint every ``eval.wpn_waypoint_every`` 6 steps of the
 winner's trace, legal moves only; ``--bag-max-it`` and ``--bag-waypoint-every`` change
 the first two), "WPN, the paper's loop" (the same bag, max_it 10, the end cell the only
 waypoint, the paper's greedy moves), bagging (the same bag, single shot,
