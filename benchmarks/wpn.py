@@ -168,8 +168,7 @@ def main():
     options.steps_per_side = args.bagging_steps_per_side
     options.bag_models = tuple(args.bag_models or options.bag_models)
     paper = options.copy_and_resolve_references()  # the paper's loop for the bag
-    paper.wpn_max_it = paper.wpn_waypoint_every = 10
-    paper.wpn_legal_moves_only = False
+    paper.update(config.PAPER_WPN_LOOP)
     names = ["A*"] + [n for n, needs in (("WPN-view", {"view"}), ("WPN-map", {"map", "cae"}))
                       if needs <= set(sets[0])] + ["WPN", "bagging"]
     entries = [(name, planners.get_planner(name, kernels, options)) for name in names]

@@ -119,8 +119,7 @@ def main():
 
     options = config.shared_eval_config()
     if args.paper_loop:
-        options.wpn_max_it = options.wpn_waypoint_every = 10
-        options.wpn_legal_moves_only = False
+        options.update(config.PAPER_WPN_LOOP)
     weight_sets = wpn_benchmark.weight_sets(dirs, None)
     kernel, loop = planners.waypoint_kernel("WPN", {"bag": weight_sets}, options)
     grids, starts, goals = wpn_benchmark.test_maps(args.maps)

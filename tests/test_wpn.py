@@ -287,6 +287,10 @@ def test_planners_erase_loops_as_the_config_says(kernels):
         assert loop == {"max_it": options.wpn_max_it, "erase_loops": erase,
                         "waypoint_every": options.wpn_waypoint_every,
                         "legal_moves_only": options.wpn_legal_moves_only}
+    options.update(config.PAPER_WPN_LOOP)  # names fields the config has
+    _, loop = planners.waypoint_kernel("WPN", {"view": view}, options)
+    assert loop == {"max_it": 10, "waypoint_every": 10, "legal_moves_only": False,
+                    "erase_loops": False}
 
 
 def test_max_waypoints_bounds_the_loop(kernels):

@@ -13,6 +13,9 @@ import ml_collections
 from wpn_jax.errors import WpnError
 
 CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+# The paper's waypoint loop for WPN's bag, as eval fields (configs/_common.py holds ours):
+# max_it 10, the rollout's end cell the only waypoint, the kernels' own greedy moves.
+PAPER_WPN_LOOP = {"wpn_max_it": 10, "wpn_waypoint_every": 10, "wpn_legal_moves_only": False}
 
 
 class ConfigError(WpnError, ValueError):
