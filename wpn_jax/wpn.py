@@ -403,13 +403,13 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
         """A* from the current waypoint to ``nxt`` (B, 2), the trace's next proposed cell;
         ``last``: it is the trace's end."""
         reached = jnp.all(nxt == goals, axis=1)
-        repeat = s.order[batch, nxt[:, 0], nxt[:, 1]] >= 0
+        old = s.order[batch, nxt[:, 0], nxt[:, 1]]
+        repeat = old >= 0
         go_on = s.active & ~reached & ~repeat
         res = plan(grids, s.cur, nxt, go_on)
         advance = go_on & res.success  # a failed segment cannot happen; stop if it does
         straight, diagonal = _move_counts(res.path, jnp.where(advance, res.path_len, 0), jnp)
         count = s.count + advance
-        old = s.order[batch, nxt[:, 0], nxt[:, 1]]
         order = s.order.at[batch, nxt[:, 0], nxt[:, 1]].set(jnp.where(advance, count, old))
         # A repeated cell inside the trace is passed over; a repeated end stops the map.
         goes_on = advance | (repeat & jnp.logical_not(last))
