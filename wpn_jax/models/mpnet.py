@@ -26,9 +26,13 @@ queries at once, the grid checks in numba):
    ``replan_rounds`` times. A path with an infeasible segment left is a failure; there
    is no fallback to a classic search (that would not be MPNet).
 
-Searched cells: the distinct cells that a segment check looked at (its cells and the
-straight neighbours of its diagonal moves), over all checks of a query; MPNet expands
-nothing, so expanded = generated = that count.
+Touched cells: the distinct cells that a segment check looked at (its cells and the
+straight neighbours of its diagonal moves), over all checks of a query; MPNet runs no
+graph search.
+
+Dropout masks are drawn per query, from the seed and the query itself (its map, start
+and goal), the round and the step: a query's plan does not depend on the other queries
+of its batch, so results are the same however a query set is cut into batches.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import dataclasses
 import functools
 import math
 import time
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -182,38 +187,68 @@ def realise(states):
 # ----------------------------------------------------------------------------- network calls
 
 
+def mix(a, b) -> np.ndarray:
+    """A 64-bit hash of ``a`` and ``b`` (integer arrays, broadcast; splitmix64's
+    finaliser): the per-query dropout streams below."""
+    with np.errstate(over="ignore"):
+        z = (np.asarray(a, np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+             + np.asarray(b, np.uint64))
+        z ^= z >> np.uint64(30)
+        z *= np.uint64(0xBF58476D1CE4E5B9)
+        z ^= z >> np.uint64(27)
+        z *= np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+
+def query_streams(grids, starts, goals, seed: int) -> np.ndarray:
+    """(N,) uint64 dropout streams, one per query, from the seed and the query's map,
+    start and goal alone (not its place in the batch)."""
+    streams = np.empty(len(starts), np.uint64)
+    for q in range(len(starts)):
+        text = (np.packbits(grids[q]).tobytes() + np.asarray(grids[q].shape, np.int64).tobytes()
+                + np.asarray([starts[q], goals[q]], np.int64).tobytes())
+        streams[q] = zlib.crc32(text)
+    return mix(streams, seed)
+
+
 @functools.partial(jax.jit, static_argnums=0)
-def _predict(graphdef, params, current, goal, latent, key, call):
-    key = jax.random.fold_in(key, call)  # fresh dropout masks every call
-    return nnx.merge(graphdef, params)(current, goal, latent, key)
+def _predict(graphdef, params, current, goal, latent, key, streams):
+    """The MLP on every row, each with dropout masks of its own stream (uint32 (B,))."""
+    model = nnx.merge(graphdef, params)
+
+    def one(c, g, lat, stream):
+        return model(c[None], g[None], lat[None], jax.random.fold_in(key, stream))[0]
+    return jax.vmap(one)(current, goal, latent, streams)
 
 
 class _Network:
     """The planning MLP called on host arrays in chunks of a few fixed sizes (one compile
-    each; the last chunk padded), dropout keys folded in."""
+    each; the last chunk padded), each row's dropout from its own stream."""
 
     def __init__(self, model: PlanningMLP, key):
         self.graphdef, self.params = nnx.split(model)
         self.latent_size = model.layers[0].in_features - 6
-        self.key, self.calls = key, 0
+        self.key = key
 
     def compile(self) -> None:
         for size in PREDICT_CHUNKS:
             xy = jax.ShapeDtypeStruct((size, 2), jnp.float32)
             latent = jax.ShapeDtypeStruct((size, self.latent_size), jnp.float32)
+            streams = jax.ShapeDtypeStruct((size,), jnp.uint32)
             _predict.lower(self.graphdef, self.params, xy, xy, latent, self.key,
-                           np.int32(0)).compile()
+                           streams).compile()
 
-    def __call__(self, current, goal, latent) -> np.ndarray:
+    def __call__(self, current, goal, latent, streams) -> np.ndarray:
+        """Next states (B, 2); ``streams`` (B,) uint64, one per row."""
+        streams = (np.asarray(streams, np.uint64) & np.uint64(0xFFFFFFFF)).astype(np.uint32)
         out = []
         for i in range(0, len(current), PREDICT_CHUNKS[-1]):
-            part = [x[i:i + PREDICT_CHUNKS[-1]] for x in (current, goal, latent)]
+            part = [x[i:i + PREDICT_CHUNKS[-1]] for x in (current, goal, latent, streams)]
             rows = len(part[0])
             size = _chunk(rows, PREDICT_CHUNKS)
-            part = [np.pad(x, ((0, size - rows), (0, 0))) for x in part]
-            self.calls += 1
-            out.append(np.asarray(_predict(self.graphdef, self.params, *part, self.key,
-                                           np.int32(self.calls)))[:rows])
+            part = [np.pad(x, ((0, size - rows),) + ((0, 0),) * (x.ndim - 1)) for x in part]
+            out.append(np.asarray(_predict(self.graphdef, self.params, *part[:3], self.key,
+                                           part[3]))[:rows])
         return np.concatenate(out) if out else np.zeros((0, 2), np.float32)
 
 
@@ -228,10 +263,12 @@ def _step_cells(predicted, current, shape) -> np.ndarray:
     return np.clip(cells, 0, np.asarray(shape) - 1)
 
 
-def neural_connect(network: _Network, grids, latents, query, a, b, steps: int, checked):
-    """Bidirectional neural planning from ``a`` to ``b`` (n, 2) on maps ``grids[query]``:
-    a list of n state arrays, a first and b last (joined when a free segment joined the
-    two ends; otherwise the last join is infeasible)."""
+def neural_connect(network: _Network, grids, latents, query, a, b, steps: int, checked,
+                   streams):
+    """Bidirectional neural planning from ``a`` to ``b`` (n, 2) on maps ``grids[query]``,
+    each with its dropout stream ``streams`` (n,): a list of n state arrays, a first and
+    b last (joined when a free segment joined the two ends; otherwise the last join is
+    infeasible)."""
     n, shape = len(a), grids.shape[1:]
     ends = [np.zeros((n, steps + 1, 2), np.int64) for _ in range(2)]
     ends[0][:, 0], ends[1][:, 0] = a, b
@@ -246,7 +283,7 @@ def neural_connect(network: _Network, grids, latents, query, a, b, steps: int, c
         current = ends[grow][active, count[grow][active] - 1]
         target = ends[other][active, count[other][active] - 1]
         predicted = network(to_unit(current, shape), to_unit(target, shape),
-                            latents[query[active]])
+                            latents[query[active]], mix(streams[active], step))
         nxt = _step_cells(predicted, current, shape)
         ends[grow][active, count[grow][active]] = nxt
         count[grow][active] += 1
@@ -297,19 +334,22 @@ def _drop_collisions(grid, states):
     return states[free]
 
 
-def _replan(network, grids, latents, todo, states, steps, checked):
-    """The infeasible segments of queries ``todo``'s states planned again, spliced in."""
+def _replan(network, grids, latents, todo, states, steps, checked, streams):
+    """The infeasible segments of queries ``todo``'s states planned again, spliced in;
+    ``streams`` (n,): each subproblem's dropout stream, from its query's, the round and
+    its place among its query's segments."""
     pieces, subproblems = [], []
     for q, s in zip(todo, states, strict=True):
         s = _drop_collisions(grids[q], s)
         bad = _infeasible_mask(grids[q], s, checked[q])
         pieces.append((s, bad))
-        subproblems += [(q, s[i], s[i + 1]) for i in np.flatnonzero(bad)]
+        subproblems += [(q, k, s[i], s[i + 1]) for k, i in enumerate(np.flatnonzero(bad))]
     if not subproblems:
         return [s for s, _ in pieces]
     query = np.array([p[0] for p in subproblems], np.int64)
-    sub = neural_connect(network, grids, latents, query, np.array([p[1] for p in subproblems]),
-                         np.array([p[2] for p in subproblems]), steps, checked)
+    own = mix(streams[query], np.array([p[1] for p in subproblems], np.uint64))
+    sub = neural_connect(network, grids, latents, query, np.array([p[2] for p in subproblems]),
+                         np.array([p[3] for p in subproblems]), steps, checked, own)
     out, used = [], 0
     for s, bad in pieces:
         parts = [s[:1]]
@@ -338,8 +378,8 @@ def plan_batch(model: PlanningMLP, cae: CAE | None, grids, starts, goals, *,
                max_steps: int = 40, replan_rounds: int = 5, replan_steps: int = 10,
                seed: int = 0, latents=None) -> MPNetResult:
     """MPNet on (N, H, W) bool maps with (N, 2) starts and goals (free cells, checked by
-    the caller); ``seed`` draws the dropout masks. ``latents`` (N, L): the maps' CAE
-    latents when known (then ``cae`` is not used)."""
+    the caller); ``seed`` draws the dropout masks, per query (module docstring).
+    ``latents`` (N, L): the maps' CAE latents when known (then ``cae`` is not used)."""
     grids = np.ascontiguousarray(grids, dtype=bool)
     starts, goals = np.asarray(starts, np.int64), np.asarray(goals, np.int64)
     n = len(starts)
@@ -352,7 +392,9 @@ def plan_batch(model: PlanningMLP, cae: CAE | None, grids, starts, goals, *,
     latents = encode_maps(cae, grids) if latents is None else np.asarray(latents, np.float32)
     checked = np.zeros(grids.shape, bool)
     queries = np.arange(n)
-    states = neural_connect(network, grids, latents, queries, starts, goals, max_steps, checked)
+    streams = query_streams(grids, starts, goals, seed)
+    states = neural_connect(network, grids, latents, queries, starts, goals, max_steps, checked,
+                            streams)
     first_bad = np.zeros(n, np.int64)
     for round_ in range(replan_rounds + 1):
         states = [_contract(grids[q], s, checked[q]) for q, s in enumerate(states)]
@@ -362,7 +404,7 @@ def plan_batch(model: PlanningMLP, cae: CAE | None, grids, starts, goals, *,
         if not len(todo) or round_ == replan_rounds:
             break
         redone = _replan(network, grids, latents, todo, [states[q] for q in todo],
-                         replan_steps, checked)
+                         replan_steps, checked, mix(streams, round_ + 1))
         for q, s in zip(todo, redone, strict=True):
             states[q] = s
     success = first_bad < 0
