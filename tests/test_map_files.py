@@ -419,3 +419,60 @@ def test_png_with_alpha_and_palette_read(tmp_path):
     Image.fromarray(np.array([[0, 65535]], dtype=np.uint16)).save(buffer, format="PNG")
     (tmp_path / "w.png").write_bytes(buffer.getvalue())
     assert maps.load(tmp_path / "w.png").tolist() == [[True, False]]
+
+
+# --- gzip-compressed files ---------------------------------------------------------------
+
+CITY_MAPS = sorted((DATA / "movingai" / "street").glob("*.map.gz"))
+
+
+def test_the_thirty_city_maps_are_shipped_and_read_compressed():
+    names = {p.name.split(".")[0] for p in CITY_MAPS} | {"Berlin_0_512"}
+    cities = ("Berlin", "Boston", "Denver", "London", "Milan", "Moscow", "NewYork", "Paris",
+              "Shanghai", "Sydney")
+    assert names == {f"{c}_{i}_512" for c in cities for i in range(3)}
+    for path in CITY_MAPS:
+        grid = maps.load(path)
+        assert grid.shape == (512, 512) and 0 < grid.mean() < 1, path.name
+        scenarios = maps.load_scen(path.with_name(path.name[:-3] + ".scen.gz"))
+        assert len(scenarios) > 1000 and scenarios[-1].optimal_length > 500, path.name
+
+
+def test_a_compressed_map_reads_as_the_plain_one(tmp_path):
+    import gzip
+
+    plain = DATA / "movingai" / "street" / "Berlin_0_512.map"
+    packed = tmp_path / "Berlin_0_512.map.gz"
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    np.testing.assert_array_equal(maps.load(packed), maps.load(plain))
+    scen = tmp_path / "Berlin_0_512.map.scen.gz"
+    scen.write_bytes(gzip.compress(plain.with_suffix(".map.scen").read_bytes()))
+    assert maps.load_scen(scen) == maps.load_scen(plain.with_suffix(".map.scen"))
+    with pytest.raises(ValueError, match="cannot save .* compressed"):
+        maps.save(tmp_path / "out.map.gz", maps.load(plain))
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (lambda data: data[: len(data) // 2], "truncated"),
+    (lambda data: b"not gzip at all", "not a readable gzip file"),
+])
+def test_a_broken_gzip_file_names_itself(tmp_path, damage, fragment):
+    import gzip
+
+    path = tmp_path / "broken.map.gz"
+    path.write_bytes(damage(gzip.compress(format_map(np.zeros((4, 4), bool)))))
+    with pytest.raises(MapFormatError, match=fragment) as info:
+        maps.load(path)
+    assert "broken.map.gz" in str(info.value)
+
+
+def test_a_gzip_bomb_is_refused(tmp_path, monkeypatch):
+    import gzip
+
+    from wpn_jax.maps import mapfile
+
+    monkeypatch.setattr(mapfile, "MAX_INFLATED_BYTES", 1000)
+    path = tmp_path / "bomb.map.gz"
+    path.write_bytes(gzip.compress(b"." * 5000))
+    with pytest.raises(MapFormatError, match="inflates past 1000 bytes"):
+        maps.load(path)

@@ -12,7 +12,7 @@ import numpy.lib.format as npy_format
 
 from wpn_jax.errors import MapFormatError
 from wpn_jax.maps import houseexpo, images, movingai, ros
-from wpn_jax.maps.mapfile import Cell, MapFile, check_grid, fully_known, read_bytes
+from wpn_jax.maps.mapfile import Cell, MapFile, check_grid, fully_known, read_bytes, suffix
 
 
 def parse_npy(data: bytes, path: str | os.PathLike = "<bytes>") -> MapFile:
@@ -80,10 +80,6 @@ READERS = {
 }
 
 
-def _suffix(path) -> str:
-    return os.path.splitext(os.fspath(path))[1].lower()
-
-
 def read(path: str | os.PathLike, **options) -> MapFile:
     """Any supported map file -> MapFile (occupied, known and the file's metadata).
 
@@ -91,13 +87,13 @@ def read(path: str | os.PathLike, **options) -> MapFile:
     (occupied, free) pair of occupancy probabilities) for .pgm/.png/.jpg/.yaml;
     ``resolution`` (metres per cell) and ``px_per_m`` for HouseExpo .json.
     """
-    suffix = _suffix(path)
-    if suffix == ".scen":
+    kind = suffix(path)
+    if kind == ".scen":
         raise MapFormatError(path, "a scenario list, not a map: use load_scen", field="suffix")
-    if suffix not in READERS:
-        raise MapFormatError(path, f"unknown map format {suffix!r}; supported: "
+    if kind not in READERS:
+        raise MapFormatError(path, f"unknown map format {kind!r}; supported: "
                              f"{', '.join(sorted(READERS))}", field="suffix")
-    return READERS[suffix](path, **options)
+    return READERS[kind](path, **options)
 
 
 def load(path: str | os.PathLike, *, unknown_as_obstacle: bool = True,
@@ -130,15 +126,18 @@ def load_image_with_endpoints(path: str | os.PathLike, **options
 def save(path: str | os.PathLike, grid) -> None:
     """Write a bool grid as .map (Moving AI text), .npy, .png or .pgm; load reads it back."""
     grid = check_grid(grid)
-    suffix = _suffix(path)
-    if suffix == ".map":
+    if os.fspath(path).lower().endswith(".gz"):
+        raise ValueError(f"cannot save {os.fspath(path)!r} compressed: save it plain, then gzip "
+                         "it (load reads .gz files)")
+    kind = suffix(path)
+    if kind == ".map":
         with open(path, "wb") as f:
             f.write(movingai.format_map(grid))
-    elif suffix == ".npy":
+    elif kind == ".npy":
         np.save(path, grid, allow_pickle=False)
-    elif suffix == ".png":
+    elif kind == ".png":
         images.write_png(path, grid)
-    elif suffix == ".pgm":
+    elif kind == ".pgm":
         images.write_pgm(path, grid)
     else:
-        raise ValueError(f"cannot save a map as {suffix!r}: use .map, .npy, .png or .pgm")
+        raise ValueError(f"cannot save a map as {kind!r}: use .map, .npy, .png or .pgm")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import zlib
 
 import numpy as np
 
@@ -98,17 +99,43 @@ def is_finite_number(x) -> bool:
         return False
 
 
+# A gzip-compressed map may not inflate past this: a few KB of gzip can claim gigabytes.
+MAX_INFLATED_BYTES = 256 * 2**20
+
+
 def read_bytes(path: str | os.PathLike) -> bytes:
-    """The file's bytes; a missing or unreadable file is a MapFormatError."""
+    """The file's bytes, inflated when its name ends in ``.gz`` (gzip); a missing,
+    unreadable or broken file is a MapFormatError."""
     try:
         with open(path, "rb") as f:
-            return f.read()
+            data = f.read()
     except FileNotFoundError:
         raise MapFormatError(path, "no such file") from None
     except IsADirectoryError:
         raise MapFormatError(path, "is a directory, not a map file") from None
     except OSError as e:
         raise MapFormatError(path, f"cannot read: {e.strerror or e}") from None
+    return _gunzip(data, path) if os.fspath(path).lower().endswith(".gz") else data
+
+
+def _gunzip(data: bytes, path) -> bytes:
+    inflate = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)  # gzip header and trailer
+    try:
+        out = inflate.decompress(data, MAX_INFLATED_BYTES)
+    except zlib.error as e:
+        raise MapFormatError(path, f"not a readable gzip file: {e}") from None
+    if inflate.unconsumed_tail:
+        raise MapFormatError(path, f"inflates past {MAX_INFLATED_BYTES} bytes")
+    if not inflate.eof:
+        raise MapFormatError(path, "not a readable gzip file: truncated")
+    return out
+
+
+def suffix(path: str | os.PathLike) -> str:
+    """The format's suffix of a file name, lower case, a trailing ``.gz`` passed over:
+    ``.map`` for ``Berlin_1_512.map.gz``."""
+    name = os.fspath(path).lower()
+    return os.path.splitext(name[:-3] if name.endswith(".gz") else name)[1]
 
 
 def check_grid(grid) -> np.ndarray:
