@@ -7,13 +7,17 @@
     python eval.py --config house64 --scheduler tcp://HOST:8786 --resume
     python eval.py --config mixed64 --suite generalized --report RESULTS.md
 
-Writes results.json (a list of rows, DESIGN.md), results.csv, results.md (the paper's
-tables, then every row) and figures/ (per set: its longest query, WPN's waypoints and
-searched cells beside the searches'; the search % against path excess % scatter) to
---out; --report FILE also writes a report (RESULTS.md: command, machine, wall time, ours
-beside the paper's numbers). Learned planners use the config's shipped weights,
-weights/<config>, or --weights DIR (a training workdir or exported weights); one whose
-weights are missing is left out and shown "not trained".
+Runs the dev split (eval.split) unless told otherwise: the test split is for the report
+(--report runs it by default), once per result. Writes results.json (a list of rows,
+DESIGN.md; every rate with its 95% bootstrap interval), results.csv, results.md (the
+paper's tables, then every row) and figures/ (per set: its longest query, WPN's waypoints
+and searched cells beside the searches'; the search % against path excess % scatter) to
+--out; --report FILE also writes a report (RESULTS.md: command, commit, machine, wall
+time, ours beside the paper's numbers, the classic front, paired differences, more test
+seeds, latency) and the rows behind it to results/<FILE stem>.json beside FILE. Learned
+planners use the config's shipped weights, weights/<config>, or --weights DIR (a training
+workdir or exported weights); one whose weights are missing is left out and shown "not
+trained".
 
 Every query set is cut into shards (wpn_jax.distributed), computed in this process, on a
 LocalCluster (--workers N) or on a running Dask scheduler (--scheduler ADDR); the rows
@@ -24,6 +28,7 @@ interruption, the same command with --resume computes only the missing ones.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
@@ -34,7 +39,7 @@ import sys
 import time
 from pathlib import Path
 
-from wpn_jax import benchmark, checkpoint, distributed, partial, planners
+from wpn_jax import benchmark, checkpoint, distributed, partial, planners, report
 from wpn_jax.atomic import write_text_atomic
 from wpn_jax.config import load_config, split_config_overrides
 from wpn_jax.errors import WpnError
@@ -53,6 +58,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                              "weights/<config>)")
     parser.add_argument("--out", type=Path, default=None,
                         help="output folder (default: results/<config>[-quick])")
+    parser.add_argument("--split", choices=benchmark.SPLITS, default=None,
+                        help="the maps and queries: dev (for anything that chooses) or test "
+                             "(for the report); default: test with --report, else the "
+                             "config's eval.split (dev)")
     parser.add_argument("--quick", action="store_true",
                         help="a small version of every suite (about a minute on 2 cores, compiling "
                              "included)")
@@ -74,6 +83,12 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="queries per shard (default: config.eval.shard_size, else "
                              f"{distributed.DEFAULT_SHARD_SIZE})")
     return parser.parse_args(rest), overrides
+
+
+def chosen_split(args: argparse.Namespace, configured: str) -> str:
+    """The split a run uses: --split when given, else test for the report (--report),
+    else the config's (dev): the test split is the report's alone."""
+    return args.split or ("test" if args.report is not None else configured)
 
 
 def _json_safe(row: dict) -> dict:
@@ -111,20 +126,38 @@ def machine() -> str:
             f"{jax.default_backend()}; load average {load} (1, 5, 15 min)")
 
 
-def write_report(path: Path, result, header: str, began_on: str) -> None:
-    """The report (RESULTS.md): header, when and where, the generalized 64x64 rows beside
-    the paper's numbers, then results.md's tables."""
-    paper = ("## Ours beside the paper (generalized, 64x64)\n\n"
-             "Cells: ours (the paper's, where DESIGN.md quotes them from the paper's main "
-             "table); success %, path excess %, search %, s per query. The paper's times are "
-             "Python, one map at a time, with the models reloaded per query; ours are batched "
-             "on CPU, compilation excluded.\n\n"
-             + benchmark.paper_comparison(result.rows, result.missing))
-    text = (f"{header}\n\nStarted {began_on}; machine at the end: {machine()}. The machine "
-            "may be shared with other jobs (the load averages say how much): times are upper "
-            f"bounds.\n\n{paper}\n"
-            + results_markdown(result.rows, result.missing, "").lstrip())
-    write_text_atomic(path, text)
+def report_paths(path: Path) -> tuple[Path, Path]:
+    """Where the report's rows and figures go: results/<stem>.json and results/figures/
+    beside the report file."""
+    return path.parent / "results" / f"{path.stem}.json", path.parent / "results" / "figures"
+
+
+def write_report(path: Path, made: report.Report, header: str, began_on: str) -> None:
+    """The report (RESULTS.md, :func:`wpn_jax.report.markdown`) and the rows behind it."""
+    rows_path, figures_dir = report_paths(path)
+    figures = report.save_front_figures(
+        {"generalized": report.front_rows(made.main, made.front, "generalized")}, figures_dir)
+    header = (f"{header}\n\nStarted {began_on}; machine at the end: {machine()}. The machine "
+              "may be shared with other jobs (the load averages say how much): times are "
+              "upper bounds.")
+    write_text_atomic(path, report.markdown(made, header, figures, path.parent))
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(rows_path, json.dumps([_json_safe(r) for r in made.rows()], indent=1)
+                      + "\n")
+
+
+def extra_runs(config, names, args, weights, out: Path, client) -> tuple[dict, dict]:
+    """The report's other evaluations: WPN over its loop settings and the replicate test
+    seeds, each with its own shard store under ``out``."""
+    def evaluate(run, name):
+        store = distributed.ShardStore(out / "report-shards" / name, run, resume=args.resume)
+        return distributed.evaluate(run, client=client, store=store)
+    front = {label: evaluate(run, f"front {label}") for label, run in report.front_runs(
+        config, args.suite or list(benchmark.SUITES), quick=args.quick, weights=weights,
+        shard_size=args.shard_size).items()}
+    seeds = {seed: evaluate(run, f"seed {seed}") for seed, run in report.replicate_runs(
+        config, names, quick=args.quick, weights=weights, shard_size=args.shard_size).items()}
+    return front, seeds
 
 
 def check_planner_names(names) -> None:
@@ -139,6 +172,7 @@ def main(argv: list[str]) -> int:
     args, overrides = parse_args(argv)
     try:
         config = load_config(args.config, overrides)
+        config.eval.split = chosen_split(args, config.eval.split)
         names = args.planner or list(config.eval.planners)
         check_planner_names(names)
         weights = args.weights or checkpoint.WEIGHTS_DIR / config.name
@@ -171,13 +205,15 @@ def main(argv: list[str]) -> int:
         if store.removed:
             print(f"eval.py: removed {store.removed} shards of an earlier run from "
                   f"{store.directory} (--resume reuses them)", file=sys.stderr)
-        if args.workers is None and args.scheduler is None:
-            result = distributed.evaluate(run, store=store, figures_dir=out / "figures")
-        else:
-            with distributed.connect(args.scheduler, args.workers,
-                                     args.threads_per_worker) as client:
-                result = distributed.evaluate(run, client=client, store=store,
-                                              figures_dir=out / "figures")
+        with contextlib.ExitStack() as stack:
+            client = (None if args.workers is None and args.scheduler is None else
+                      stack.enter_context(distributed.connect(
+                          args.scheduler, args.workers, args.threads_per_worker)))
+            result = distributed.evaluate(run, client=client, store=store,
+                                          figures_dir=out / "figures")
+            if args.report is not None:
+                front, seeds = extra_runs(config, names, args, weights, out, client)
+                made = report.Report(config, result, front, seeds, report.latency(run))
     except WpnError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
@@ -185,14 +221,16 @@ def main(argv: list[str]) -> int:
     threads = f" of {args.threads_per_worker} threads" if args.threads_per_worker > 1 else ""
     where = (f"{args.workers} LocalCluster workers{threads}" if args.workers else
              f"the Dask scheduler at {args.scheduler}" if args.scheduler else "one process")
-    header = (f"# Results: config {config.name}{' (quick)' if args.quick else ''}\n\n"
+    header = (f"# Results: config {config.name}{' (quick)' if args.quick else ''}, "
+              f"{benchmark.split_label(config.eval)} split\n\n"
               f"Command: `python eval.py {' '.join(argv)}`; {seconds:.1f} s on {where}; "
-              f"{len(result.computed)} shards computed, {len(result.loaded)} reused.")
+              f"{len(result.computed)} shards computed, {len(result.loaded)} reused; commit "
+              f"{report.commit()}.")
     if kernels is not None:
         header += f" Weights: `{weights}`."
     write_results(result.rows, out, header, result.missing)
     if args.report is not None:
-        write_report(args.report, result, header, began_on)
+        write_report(args.report, made, header, began_on)
     print(benchmark.paper_tables(result.rows, result.missing))
     print(f"wrote {out}/results.json, results.csv, results.md ({seconds:.1f} s; "
           f"{len(result.computed)} shards computed, {len(result.loaded)} reused)")

@@ -39,8 +39,8 @@ def main() -> None:
     print(f"jax {jax.__version__}, {jax.device_count()} CPU device(s), "
           f"{time.strftime('%Y-%m-%d %H:%M')}, weights {args.weights}")
     print("| maps | queries | A* success % | MPNet success % | MPNet % of A*'s (paper) | "
-          "path excess % | MPNet ms/query | A* ms/query | time ratio | searched % "
-          "(A*) |")
+          "path excess % | MPNet ms/query | A* ms/query | time ratio | touched % "
+          "(A*'s search %) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for size in args.sizes:
         count = args.maps or dict(zip(config.sizes, config.maps_per_size, strict=True))[size]
@@ -58,7 +58,7 @@ def main() -> None:
               f"({PAPER_PCT_OF_ASTAR.get(size, '-')}) | "
               f"{metrics.path_excess_pct(out.length, ref.length, out.success):.2f} | "
               f"{ms[0]:.3f} | {ms[1]:.3f} | {ms[0] / ms[1]:.0f}x | "
-              f"{metrics.search_pct(out.expanded, cells):.2f} "
+              f"{metrics.touched_pct(out.touched, cells):.2f} "
               f"({metrics.search_pct(ref.expanded, cells):.2f}) |", flush=True)
 
 

@@ -3,8 +3,8 @@
     python benchmarks/partial.py [--maps 100] [--range 10] [--beams 360]
                                  [--weights weights/mixed64] [--greedy-kernel]
 
-The maps are unseen house maps, ``maps.generate(jax.random.key(2001), "house", 64, 64,
-N)``, connected queries only. Every planner drives the same robots
+The maps are the partial suite's robots on the dev split (``benchmark.partial_set``: N
+unseen 64x64 house maps, connected queries only). Every planner drives the same robots
 (:func:`wpn_jax.partial.run`: laser sensor of ``--range`` cells and ``--beams`` beams,
 a scan after every move, replanning when the next cell is blocked or a plan ends short
 of the goal). WPN runs with the trained view and map kernels (bagged, max_it 10) of
@@ -26,19 +26,19 @@ import json
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from wpn_jax import astar, maps, metrics, partial, sensors, viz
+from wpn_jax import astar, benchmark, config, metrics, partial, sensors, viz
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def house_queries(num_maps: int):
-    """The connected queries of N unseen 64x64 house maps (seed 2001)."""
-    batch = maps.generate(jax.random.key(2001), "house", 64, 64, num_maps)
-    keep = np.asarray(batch.connected)
-    return tuple(np.asarray(x)[keep] for x in (batch.grid, batch.start, batch.goal))
+    """The connected queries of the partial suite's N unseen 64x64 house maps, dev split."""
+    options = config.shared_eval_config()
+    options.partial_maps = num_maps
+    robots = benchmark.partial_set(options)
+    return robots.grids, robots.starts, robots.goals
 
 
 def wpn_kernels(weights: Path | None, greedy: bool) -> dict:

@@ -5,22 +5,42 @@ import ml_collections
 
 # Planners that need no trained weights, and the single-shot learned ones (configs with
 # shipped weights, weights/<name>, evaluate them by default).
-CLASSIC_PLANNERS = ("A*", "Dijkstra", "WA*-1.5", "WA*-2", "WA*-5", "GBFS")
+CLASSIC_PLANNERS = ("A*", "Dijkstra", "WA*-1.25", "WA*-1.5", "WA*-2", "WA*-3", "WA*-5",
+                    "WA*-10", "GBFS")
 KERNEL_PLANNERS = ("view", "map")
+# The Moving AI street maps' cities (data/movingai/street: <city>_<0, 1, 2>_512).
+CITIES = ("Berlin", "Boston", "Denver", "London", "Milan", "Moscow", "NewYork", "Paris",
+          "Shanghai", "Sydney")
 
 
 def eval_config() -> ml_collections.ConfigDict:
     """The benchmark suites (DESIGN.md, "Benchmarks") and their quick versions."""
     c = ml_collections.ConfigDict()
-    c.seed = 0
+    # Two splits of every suite: "dev" for everything that chooses (the scripts in
+    # benchmarks/, the notebooks, tuning, selection, every eval.py run but the report) and
+    # "test" for the report that writes RESULTS.md (eval.py --report), once per result.
+    # Generated maps come from the split's seed; the fixed maps' suites give each split
+    # other queries (HouseExpo: other plans). seed: None (the split's), or an int for
+    # other maps of the split (the test replicates below).
+    c.split = "dev"
+    c.split_seeds = ml_collections.ConfigDict({"dev": 1, "test": 0})
+    c.seed = None
+    # The report also runs the generalized 64x64 set on these test seeds (mean +- sd).
+    c.test_replicate_seeds = (10, 11, 12)
+    # The sets to run of each suite by name (None: all), e.g. ("64x64",).
+    c.sets = None
     c.planners = CLASSIC_PLANNERS
     # generalized: unseen uniform + house maps per size (the paper: 3000, 3000, 3000, 1500).
     c.sizes = (8, 16, 28, 64)
     c.maps_per_size = (3000, 3000, 3000, 1500)
     c.test_kinds = ("uniform", "house")
-    # large: the bundled Moving AI 512x512 maps, the longest queries of each .scen.
-    c.large_maps = ("street/Berlin_0_512", "random/random512-10-0", "room/8room_000",
-                    "maze/maze512-1-0", "dao/arena2")
+    # large: the bundled Moving AI 512x512 maps (benchmark.large_sets). The paper's 30
+    # city maps, 2 queries each from the .scen's longest bucket; and a mixed set, the
+    # longest queries of each .scen.
+    c.large_city_maps = tuple(f"street/{city}_{i}_512" for city in CITIES for i in range(3))
+    c.large_city_queries_per_map = 2
+    c.large_maps = ("random/random512-10-0", "room/8room_000", "maze/maze512-1-0",
+                    "dao/arena2")
     c.large_queries_per_map = 6
     # houseexpo: the first houseexpo_maps plans of data/houseexpo/images (by name), padded
     # to square and shrunk to houseexpo_size (obstacles kept), one random pair each.
@@ -70,15 +90,20 @@ def eval_config() -> ml_collections.ConfigDict:
     # Not in the paper: WPN's bag rolls out wpn_max_it steps, and its winner's cells every
     # wpn_waypoint_every steps are waypoints (A* joins nearby cells only), with each kernel
     # taking its greedy move among those that are not refused (wpn_legal_moves_only).
-    # benchmarks/wpn.py: search 4.25% against A*'s 8.62% at 19.7x A*'s time, where the
-    # paper's loop (max_it 10, waypoint_every 10, legal_moves_only False) searched 5.71% at
-    # 11.0x; every 4 steps 4.20% but slower (benchmarks/README.md, "WPN").
+    # Chosen for the least search; re-checked on the dev split (benchmarks/wpn_loop.py,
+    # benchmarks/README.md "WPN's loop on the dev split"): 4.50% against the paper loop's
+    # 5.67% (A* 8.49%), every 4 steps or 120 steps no better within their intervals and
+    # slower. Every setting tried is dominated by the classic front (GBFS: 4.14%).
     c.wpn_waypoint_every = 6
     c.wpn_legal_moves_only = True
     # Not in the paper: the loops of WPN's joined segments are cut out of its path (no
     # extra search; benchmarks/wpn.py: path excess 23.4% -> 10.4% for WPN-map, 12.3% ->
     # 7.5% for WPN). False: the paper's joined path.
     c.wpn_erase_loops = True
+    # The report's front: WPN over these loop settings, (wpn_max_it, wpn_waypoint_every,
+    # wpn_legal_moves_only) each; the paper's loop first.
+    c.front_wpn_loops = ((10, 10, False), (20, 10, True), (40, 10, True), (80, 10, True),
+                         (80, 6, True), (80, 4, True), (120, 6, True))
     c.bag = ("mixed64", "house64", "uniform64", "block64")
     c.bag_models = ("view",)
     # --quick: every suite at this many maps per size / queries per large map, on the
@@ -88,6 +113,7 @@ def eval_config() -> ml_collections.ConfigDict:
     c.quick_sizes = None
     c.quick_maps_per_size = 60
     c.quick_large_queries_per_map = 1
+    c.quick_large_city_maps = 2
     c.quick_houseexpo_maps = 5
     # The marked PathBench map alone: the JAX planners compile once per map shape, most of
     # a quick run's time on a cold compile cache (each map is a shape of its own).

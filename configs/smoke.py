@@ -18,6 +18,9 @@ def get_config() -> ml_collections.ConfigDict:
                            val_rollout_queries=8, progress=False)
     c.eval.sizes = (8, 16)
     c.eval.maps_per_size = (20, 20)
+    c.eval.large_city_maps = ("street/Berlin_0_512", "street/Paris_1_512")
+    c.eval.large_city_queries_per_map = 1
+    c.eval.quick_large_city_maps = 1
     c.eval.large_maps = ("random/random512-10-0",)
     c.eval.large_queries_per_map = 1
     c.eval.quick_maps_per_size = 10

@@ -509,3 +509,18 @@ def test_kernels_compile_once_for_writable_and_read_only_inputs():
     assert (len(astar._plan_many.signatures), len(astar._plan_one.signatures)) == compiled
     np.testing.assert_array_equal(read_only.length, writable.length)
     assert one.length == pytest.approx(4 * math.sqrt(2))
+
+
+def test_the_city_maps_optimal_lengths_from_their_compressed_scen_files():
+    # The large suite's 30 cities: the 4 longest queries of each, against Moving AI.
+    for map_path in sorted((MOVINGAI / "street").glob("*.map*")):
+        if ".scen" in map_path.name:
+            continue
+        grid = maps.load(map_path)
+        scen_path = map_path.with_name(map_path.name.replace(".map", ".map.scen"))
+        longest = maps.load_scen(scen_path)[-4:]
+        result = astar.plan_batch(grid, np.array([s.start for s in longest]),
+                                  np.array([s.goal for s in longest]), max_path_len=0,
+                                  return_masks=False)
+        np.testing.assert_allclose(result.length, [s.optimal_length for s in longest],
+                                   atol=1e-4, err_msg=map_path.name)

@@ -28,7 +28,7 @@ def test_unknown_config_lists_the_known_ones():
     ("eval.sed=1", "unknown config field 'eval.sed'"),
     ("nothing.seed=1", "unknown config field 'nothing.seed'"),
     ("eval.seed=one", "cannot parse 'one'"),
-    ("eval.seed=1.5", "expected a int"),
+    ("eval.shard_size=1.5", "expected a int"),
     ("eval.seed", "not of the form field=value"),
 ])
 def test_bad_overrides_are_clear_errors(override, fragment):

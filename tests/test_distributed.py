@@ -82,13 +82,27 @@ def test_a_set_alone_is_the_suite_s_set():
 
 def test_shard_rows_equal_whole_set_rows(local_rows):
     # Shards of 4 queries give the rows of one batch per set (searches are per query).
-    config = load_config("smoke").eval
+    config = _run().eval()
     whole = distributed.evaluate(_run(shard_size=1000), progress=False).rows
     assert _without_times(whole) == _without_times(local_rows)
     query_set = next(benchmark.query_sets("generalized", config, quick=True))
     out = planners.get_planner("GBFS")(query_set.grids, query_set.starts, query_set.goals)
     row = next(r for r in local_rows if r["maps"] == query_set.name and r["planner"] == "GBFS")
     assert row["success_rate"] == 100.0 * out.success.mean()
+
+
+def test_every_planner_gives_the_same_rows_whatever_the_shard_size():
+    # Each learned planner compiles per batch size, and MPNet draws dropout masks: the
+    # rows must still not depend on how a set is cut (MPNet seeds each query itself).
+    from wpn_jax.checkpoint import WEIGHTS_DIR
+
+    config = load_config("mixed64", ["eval.quick_maps_per_size=10", "eval.sets=('8x8',)"])
+    names = tuple(config.eval.planners)
+    rows = {size: distributed.evaluate(distributed.RunSpec.make(
+        config, names, ("generalized",), quick=True, shard_size=size,
+        weights=WEIGHTS_DIR / "mixed64"), progress=False).rows for size in (4, 10)}
+    assert {r["planner"] for r in rows[4]} == set(names)
+    assert _without_times(rows[4]) == _without_times(rows[10])
 
 
 def test_two_workers_give_the_local_rows_bit_for_bit(client, local_rows):

@@ -22,8 +22,12 @@ eval_script = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(eval_script)
 SCHEMA = {"suite": str, "maps": str, "planner": str, "queries": int,
           "success_rate": float, "path_excess_pct": (float, type(None)),
-          "time_per_query_s": float, "dist_left": float, "search_pct": float,
-          "generated_pct": float, "occupancy_pct": float}
+          "time_per_query_s": float, "dist_left": float,
+          "search_pct": (float, type(None)), "generated_pct": (float, type(None)),
+          "touched_pct": float, "expansions_total": (float, type(None)),
+          "kernel_reach_pct": (float, type(None)), "occupancy_pct": float}
+for _rate in benchmark.RATES:
+    SCHEMA[f"{_rate}_ci95"] = (list, type(None))
 
 
 # The partial suite on 5 16x16 maps: the robots' scans and searches cost a fraction of
@@ -50,6 +54,11 @@ def test_quick_eval_writes_results_with_the_schema(quick_results):
     for row in rows:
         for field, kind in SCHEMA.items():
             assert isinstance(row[field], kind), (field, row)
+        for rate in benchmark.RATES:  # an interval exactly where the rate has a value
+            interval = row[f"{rate}_ci95"]
+            assert (interval is None) == (row[rate] is None), (rate, row)
+            if interval is not None:
+                assert interval[0] <= row[rate] + 1e-9 and row[rate] <= interval[1] + 1e-9
     csv_lines = (quick_results / "results.csv").read_text().splitlines()
     assert len(csv_lines) == len(rows) + 1
     tables = (quick_results / "results.md").read_text()
@@ -210,10 +219,11 @@ def test_quick_eval_draws_a_figure_per_query_set(quick_results):
     expected = sets | {f"pareto-{name}" for name in sets}
     figures = quick_results / "figures"
     assert {p.name for p in figures.glob("*.png")} == expected
+    assert {p.stem for p in figures.glob("*.svg")} == {p[:-4] for p in expected}  # vector
     image = np.asarray(Image.open(figures / "generalized-16x16.png").convert("RGB"), int)
-    red = (image[..., 0] > 200) & (image[..., 1] < 60) & (image[..., 2] < 60)
-    gray = (np.abs(image - 166).max(axis=-1) < 8)  # expanded cells (#a6a6a6)
-    assert red.any() and gray.any()
+    start = (np.abs(image - [0xE6, 0x9F, 0x00]).max(axis=-1) < 12)  # Okabe-Ito orange
+    gray = (np.abs(image - 0x96).max(axis=-1) < 8)  # expanded cells (#969696)
+    assert start.any() and gray.any()
 
 
 def test_resume_reuses_every_shard_and_refuses_another_seed(quick_results, tmp_path, capsys):
@@ -221,7 +231,7 @@ def test_resume_reuses_every_shard_and_refuses_another_seed(quick_results, tmp_p
     shutil.copytree(quick_results, out)
     assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
                  *SMALL_PARTIAL, "--config.eval.seed=1") == 2
-    assert "eval_config.seed: 0 in the shards, 1 now" in capsys.readouterr().err
+    assert "eval_config.seed: None in the shards, 1 now" in capsys.readouterr().err
     assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
                  *SMALL_PARTIAL) == 0
     shards = len(list((out / "shards").glob("*_*.json")))
@@ -245,9 +255,29 @@ def test_houseexpo_set_is_the_plans_inside_their_outer_wall():
     np.testing.assert_array_equal(a_star.success, query_set.connected)
     again = benchmark.houseexpo_set(config, quick=True)
     np.testing.assert_array_equal(again.starts, query_set.starts)
-    config.seed = 1
+    config.seed = 2
     assert not np.array_equal(benchmark.houseexpo_set(config, quick=True).starts,
                               query_set.starts)
+
+
+def test_the_splits_of_the_fixed_map_suites_share_no_plan_or_query():
+    config = load_config("smoke").eval
+    plans = {}
+    for split in benchmark.SPLITS:
+        config.split = split
+        plans[split] = benchmark.houseexpo_plans(config)
+        assert len(plans[split]) == config.houseexpo_maps
+        # Quick dev plans come after every test plan too.
+        quick = benchmark.houseexpo_plans(config, quick=True)
+        assert quick == plans[split][:len(quick)]
+    assert not set(plans["dev"]) & set(plans["test"])
+    queries = {}
+    for split in benchmark.SPLITS:
+        config.split = split
+        large = next(benchmark.large_sets(config))
+        queries[split] = {(tuple(a), tuple(b)) for a, b in zip(large.starts, large.goals,
+                                                               strict=True)}
+    assert queries["dev"] and not queries["dev"] & queries["test"]
 
 
 def test_outside_is_the_free_space_joined_to_the_edge():
@@ -263,6 +293,7 @@ def test_outside_is_the_free_space_joined_to_the_edge():
 
 def test_realworld_sets_use_map10_s_markers_and_reachable_random_pairs():
     config = load_config("smoke").eval
+    config.split = "test"
     sets = {s.name: s for s in benchmark.realworld_sets(config)}
     assert set(sets) == {"intel", "aces", "csail", "turtlebot3_world", "map10", "map12",
                          "map14"}
@@ -275,6 +306,12 @@ def test_realworld_sets_use_map10_s_markers_and_reachable_random_pairs():
         assert query_set.connected.all(), name
         if name != "map10":
             assert query_set.num_queries == config.realworld_queries_per_map
+    # The markers are the test split's query; the dev split draws pairs on map10 too.
+    config.split = "dev"
+    dev = next(benchmark.realworld_sets(config, only="pathbench_real/map10.png"))
+    assert dev.num_queries == config.realworld_queries_per_map and dev.connected.all()
+    assert [list(start), list(goal)] not in [[list(a), list(b)] for a, b in
+                                             zip(dev.starts, dev.goals, strict=True)]
 
 
 def test_the_command_line_run_is_reproduced_bit_for_bit_in_another_process(quick_results):

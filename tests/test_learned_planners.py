@@ -39,7 +39,9 @@ def test_kernel_planner_outputs_agree_with_astar(kernels, name):
     np.testing.assert_array_equal(out.final_cell[out.success], query_set.goals[out.success])
     assert np.all(query_set.grids[np.arange(query_set.num_queries), out.final_cell[:, 0],
                                   out.final_cell[:, 1]] == 0)
-    assert np.all(out.expanded >= 1) and np.array_equal(out.expanded, out.generated)
+    # A rollout runs no graph search: no search counts, only the cells it stepped on.
+    assert out.expanded is None and out.generated is None and out.expansions is None
+    assert np.all(out.touched >= 1)
     assert out.seconds > 0
 
 

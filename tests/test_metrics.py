@@ -70,3 +70,63 @@ def test_time_per_query():
     assert metrics.time_per_query(2.0, 4) == 0.5
     with pytest.raises(ValueError, match="num_queries"):
         metrics.time_per_query(1.0, 0)
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def test_the_bootstrap_interval_covers_a_known_rate_95_percent_of_the_time():
+    # 400 simulated benchmarks of 200 queries solved with a known probability: the 95%
+    # interval should hold the true rate in about 95% of them (binomial sd 1.1 points).
+    rate, n, trials, covered = 0.3, 200, 400, 0
+    for trial in range(trials):
+        solved = np.random.default_rng(trial).random(n) < rate
+        low, high = metrics.interval(metrics.success_terms(solved),
+                                     metrics.bootstrap_indices(n, f"sim {trial}", 1000))
+        covered += low <= 100 * rate <= high
+    assert 0.92 <= covered / trials <= 0.98
+
+
+def test_the_interval_brackets_the_value_and_collapses_on_constant_queries():
+    success = np.array([True] * 30 + [False] * 10)
+    terms = metrics.success_terms(success)
+    low, high = metrics.interval(terms, metrics.bootstrap_indices(40, "set"))
+    assert low < metrics.value(terms) == 75.0 < high
+    assert metrics.interval(metrics.success_terms(np.ones(40, bool)),
+                            metrics.bootstrap_indices(40, "set")) == [100.0, 100.0]
+
+
+def test_resamples_are_the_same_for_every_planner_of_a_set_and_differ_between_sets():
+    a, b = metrics.bootstrap_indices(50, "generalized/64x64"), metrics.bootstrap_indices(
+        50, "generalized/64x64")
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, metrics.bootstrap_indices(50, "generalized/8x8"))
+
+
+def test_a_paired_difference_is_tight_where_the_planners_move_together():
+    # Planner b's excess is planner a's plus 1 point on every query: the per-query spread
+    # is large, the difference exact; only pairing sees that.
+    rng = np.random.default_rng(0)
+    optimal = rng.uniform(10, 50, 300)
+    length_a = optimal * (1 + rng.uniform(0, 0.4, 300))
+    length_b = length_a + optimal * 0.01
+    solved = np.ones(300, bool)
+    ta = metrics.path_excess_terms(length_a, optimal, solved)
+    tb = metrics.path_excess_terms(length_b, optimal, solved)
+    indices = metrics.bootstrap_indices(300, "pair")
+    diff, (low, high) = metrics.paired_difference(tb, ta, indices)
+    assert diff == pytest.approx(1.0) and low == pytest.approx(1.0) and high == pytest.approx(1.0)
+    wide = metrics.interval(ta, indices)
+    assert wide[1] - wide[0] > 1.0
+
+
+def test_path_excess_terms_give_the_mean_over_solved_solvable_queries():
+    terms = metrics.path_excess_terms([11.0, 20.0, np.inf, 7.0], [10.0, 10.0, 5.0, np.inf],
+                                      [True, True, False, True])
+    assert metrics.value(terms) == pytest.approx(55.0)
+    np.testing.assert_array_equal(terms.den, [1, 1, 0, 0])
+
+
+def test_kernel_reach_counts_solvable_queries_only():
+    assert metrics.kernel_reach_pct([True, False, True, True], [True, True, False, True]) \
+        == pytest.approx(100 * 2 / 3)

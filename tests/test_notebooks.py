@@ -133,7 +133,8 @@ def test_figure_builders_return_figures(tmp_path):
              "path_excess_pct": 12.0},
             {"planner": "WPN", "series": "WPN", "max_it": 10, "search_pct": 3.0,
              "path_excess_pct": 15.0}]
-    assert len(viz.tradeoff_figure(rows).axes[0].lines) == 2  # A*; the WPN series joined
+    # One legend entry per series: A*, and the WPN rows joined as one.
+    assert viz.tradeoff_figure(rows).axes[0].get_legend_handles_labels()[1] == ["A*", "WPN"]
     assert len(viz.sweep_figure(rows[1:], "max_it").axes) == 2
     viz.save_side_by_side(tmp_path / "q.png", grid, (1, 1), (10, 10),
                           {"A*": viz.search_panel(found)})

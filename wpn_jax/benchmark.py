@@ -3,9 +3,15 @@
 A suite yields :class:`QuerySet` s (maps, starts, goals, optimal lengths); every planner
 of the suite (:func:`suite_planners`) runs on every set (in shards,
 :mod:`wpn_jax.distributed`) and :func:`summarise` turns its per-query output into a
-results row with the metrics of :mod:`wpn_jax.metrics`. Rows are plain dicts (the
-results.json schema). The ``partial`` suite drives robots on partial maps
-(:func:`plan_partial`); ``ablation`` runs WPN and its modules on one generalized set.
+results row with the metrics of :mod:`wpn_jax.metrics` and their 95% bootstrap
+intervals. Rows are plain dicts (the results.json schema). The ``partial`` suite drives
+robots on partial maps (:func:`plan_partial`); ``ablation`` runs WPN and its modules on
+one generalized set.
+
+Every suite has two splits (``eval.split``, :func:`split_seed`): ``dev`` for everything
+that chooses (the scripts in benchmarks/, the notebooks, tuning) and ``test`` for the
+report that writes RESULTS.md. Generated maps come from the split's seed; the suites of
+fixed maps give each split other queries (and HouseExpo other plans).
 """
 
 from __future__ import annotations
@@ -30,6 +36,55 @@ WPN_PLANNERS = ("WPN", "WPN-view", "WPN-map")
 PARTIAL_STREAM = 7001
 # realworld: random pairs are redrawn until A* joins them, at most this many draws a query.
 MAX_DRAWS_PER_QUERY = 50
+SPLITS = ("dev", "test")
+# Suites whose sets are also summarised together: a row per planner and group of sets,
+# its ``maps`` "<group> (all)".
+POOLED_SUITES = ("large",)
+# The large suite's groups: the paper's 30 Moving AI city maps, and the mixed maps.
+LARGE_GROUPS = ("city", "mixed")
+
+
+def pooled_name(group: str) -> str:
+    """The ``maps`` of a group's pooled rows: "city (all)"."""
+    return f"{group} (all)"
+
+
+def is_pooled(maps_name: str) -> bool:
+    return maps_name.endswith(" (all)")
+
+
+def split_name(config) -> str:
+    """The split the eval config runs: "dev" or "test" (a ValueError names the field)."""
+    split = config.split
+    if split not in SPLITS:
+        raise ValueError(f"eval.split must be one of {', '.join(SPLITS)}, got {split!r}")
+    return split
+
+
+def split_seed(config) -> int:
+    """The seed of the generated maps and the random queries: ``eval.seed`` when set
+    (say, the test replicates), else the split's (``eval.split_seeds``: dev 1, test 0)."""
+    seed = config.seed if config.seed is not None else config.split_seeds[split_name(config)]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"eval.seed must be a non-negative integer, got {seed!r}")
+    return seed
+
+
+def split_label(config) -> str:
+    """The split in words, for tables: "test (seed 0)", "dev (seed 1)"."""
+    return f"{split_name(config)} (seed {split_seed(config)})"
+
+
+def _split_part(items: list, count: int, test_count: int, config, what: str) -> list:
+    """``count`` of ``items`` for the split: the test split's from the front, the dev
+    split's after the full test split's ``test_count`` (so that a quick dev run never
+    takes test items either). The suites of fixed maps thus give the two splits disjoint
+    plans or queries."""
+    first = test_count if split_name(config) == "dev" else 0
+    if first + count > len(items):
+        raise ValueError(f"{what}: the {split_name(config)} split needs items {first} to "
+                         f"{first + count - 1}, there are {len(items)}")
+    return items[first:first + count]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +98,7 @@ class QuerySet:
     goals: np.ndarray  # (N, 2)
     optimal_length: np.ndarray | None  # (N,), inf when unreachable; None: compute with A*
     connected: np.ndarray  # (N,) bool: the goal is reachable from the start
+    group: str = ""  # sets of a suite summarised together (POOLED_SUITES): "city", ...
 
     @property
     def num_queries(self) -> int:
@@ -72,7 +128,7 @@ def generalized_set(config, size: int, count: int) -> QuerySet:
     ``config.test_kinds`` order, ceil(count / kinds) each): the benchmarks' test maps."""
     if size not in config.sizes:
         raise ValueError(f"size {size} is not one of the suite's sizes {tuple(config.sizes)}")
-    key, size_index = jax.random.key(config.seed), list(config.sizes).index(size)
+    key, size_index = jax.random.key(split_seed(config)), list(config.sizes).index(size)
     per_kind = -(-count // len(config.test_kinds))
     batches = [maps.generate(jax.random.fold_in(key, 100 * size_index + k), kind, size, size,
                              per_kind) for k, kind in enumerate(config.test_kinds)]
@@ -82,24 +138,60 @@ def generalized_set(config, size: int, count: int) -> QuerySet:
                     None, cat["connected"])
 
 
+def movingai_path(name: str, suffix: str, data_dir: Path = DATA_DIR) -> Path:
+    """``data/movingai/<name><suffix>``, or its gzipped copy where only that is shipped."""
+    plain = data_dir / "movingai" / f"{name}{suffix}"
+    packed = plain.with_name(plain.name + ".gz")
+    return packed if packed.exists() and not plain.exists() else plain
+
+
+def large_maps(config, quick: bool = False) -> dict[str, str]:
+    """{map (``large_city_maps`` then ``large_maps``, relative to data/movingai): its
+    group}; ``quick``: the first ``quick_large_city_maps`` city maps."""
+    city = config.large_city_maps[:config.quick_large_city_maps] if quick \
+        else config.large_city_maps
+    return {**{m: "city" for m in city}, **{m: "mixed" for m in config.large_maps}}
+
+
 def large_sets(config, quick: bool = False, data_dir: Path = DATA_DIR,
                only: str | None = None) -> Iterator[QuerySet]:
-    """The Moving AI maps with the longest queries of their .scen files (the map ``only``
-    of ``config.large_maps`` when given)."""
-    per_map = config.quick_large_queries_per_map if quick else config.large_queries_per_map
-    for name in config.large_maps if only is None else [only]:
-        grid = maps.load(data_dir / "movingai" / f"{name}.map")
-        scenarios = maps.load_scen(data_dir / "movingai" / f"{name}.map.scen")
-        longest = sorted(scenarios, key=lambda s: -s.optimal_length)[:per_map]
+    """Moving AI maps with queries of their .scen files (the map ``only`` when given),
+    in two groups, each a set per map:
+
+    - "city" (``large_city_maps``, the paper's large-map experiment, which gives no rule
+      for its 2 queries a map): ``large_city_queries_per_map`` of the .scen's longest
+      bucket, in an order shuffled by a seed of the map's name alone; the test split the
+      first of them, the dev split the next;
+    - "mixed" (``large_maps``): the ``large_queries_per_map`` longest queries for the test
+      split, the next longest for dev.
+
+    Fewer under ``quick`` (``quick_large_queries_per_map``)."""
+    groups = large_maps(config, quick)
+    for name in groups if only is None else [only]:
+        group = groups.get(name, "mixed")
+        grid = maps.load(movingai_path(name, ".map", data_dir))
+        scenarios = maps.load_scen(movingai_path(name, ".map.scen", data_dir))
+        full = (config.large_city_queries_per_map if group == "city"
+                else config.large_queries_per_map)
+        per_map = config.quick_large_queries_per_map if quick else full
+        if group == "city":
+            last = max(s.bucket for s in scenarios)
+            pool = [s for s in scenarios if s.bucket == last]
+            order = np.random.default_rng(zlib.crc32(name.encode())).permutation(len(pool))
+            pool = [pool[i] for i in order]
+        else:  # stable: equal lengths keep the file's order
+            pool = sorted(scenarios, key=lambda s: -s.optimal_length)
+        chosen = _split_part(pool, per_map, full, config, f"{name}.map.scen queries")
         yield QuerySet("large", Path(name).name, grid,
-                       np.array([s.start for s in longest]), np.array([s.goal for s in longest]),
-                       np.array([s.optimal_length for s in longest]),
-                       np.ones(len(longest), bool))  # every .scen query is solvable
+                       np.array([s.start for s in chosen]), np.array([s.goal for s in chosen]),
+                       np.array([s.optimal_length for s in chosen]),
+                       np.ones(len(chosen), bool),  # every .scen query is solvable
+                       group=group)
 
 
 def _rng(config, name: str) -> np.random.Generator:
     # Seeded by the set's name too: adding or reordering maps leaves the others' queries.
-    return np.random.default_rng([config.seed, zlib.crc32(name.encode())])
+    return np.random.default_rng([split_seed(config), zlib.crc32(name.encode())])
 
 
 def _solvable(grid: np.ndarray, starts, goals) -> np.ndarray:
@@ -109,20 +201,16 @@ def _solvable(grid: np.ndarray, starts, goals) -> np.ndarray:
 
 
 def houseexpo_set(config, quick: bool = False, data_dir: Path = DATA_DIR) -> QuerySet:
-    """HouseExpo floor plans (the first ``houseexpo_maps`` images by name), padded to a
+    """HouseExpo floor plans (by name, the first ``houseexpo_maps`` images for the test
+    split, the next as many for dev; fewer under ``quick``), padded to a
     square with obstacle and shrunk to ``houseexpo_size`` keeping every obstacle; the
     free margin around the outer wall is blocked (it is no part of the plan); one random
     start and goal per map on the free cells left, from the seed. As in the paper,
     unreachable pairs (rooms the shrinking closed off) are kept and count as failures."""
-    count = config.quick_houseexpo_maps if quick else config.houseexpo_maps
     size = config.houseexpo_size
-    paths = sorted((data_dir / "houseexpo" / "images").glob("*.jpg"))
-    if count > len(paths):
-        raise ValueError(f"houseexpo_maps {count} > the {len(paths)} plans in "
-                         f"{data_dir / 'houseexpo' / 'images'}")
     grids, starts, goals = [], [], []
     rng = _rng(config, "houseexpo")
-    for path in paths[:count]:
+    for path in houseexpo_plans(config, quick, data_dir):
         grid = maps.resize(maps.pad_to_square(maps.load(path)), (size, size))
         grid = grid | outside(grid)
         free = np.argwhere(~grid)
@@ -135,6 +223,14 @@ def houseexpo_set(config, quick: bool = False, data_dir: Path = DATA_DIR) -> Que
     grids, starts, goals = np.stack(grids), np.stack(starts), np.stack(goals)
     return QuerySet("houseexpo", f"{size}x{size}", grids, starts, goals, None,
                     _solvable(grids, starts, goals))
+
+
+def houseexpo_plans(config, quick: bool = False, data_dir: Path = DATA_DIR) -> list[Path]:
+    """The HouseExpo plan files of the split (:func:`houseexpo_set`)."""
+    count = config.quick_houseexpo_maps if quick else config.houseexpo_maps
+    return _split_part(sorted((data_dir / "houseexpo" / "images").glob("*.jpg")), count,
+                       config.houseexpo_maps, config,
+                       f"houseexpo_maps, the plans in {data_dir / 'houseexpo' / 'images'}")
 
 
 def outside(grid: np.ndarray) -> np.ndarray:
@@ -160,9 +256,10 @@ def realworld_sets(config, quick: bool = False, data_dir: Path = DATA_DIR,
     """The real maps (SLAM, ROS, PathBench's; ``realworld_maps``, or
     ``quick_realworld_maps`` for ``quick``; unknown cells blocked), each a set named
     after its file. PathBench's map10 has its own start and goal
-    markers: that one query. The others get ``realworld_queries_per_map`` seeded random
-    pairs of free cells, redrawn until A* joins them: SLAM maps are littered with small
-    free specks, where random pairs would mostly measure the specks."""
+    markers: that one query, in the test split. The others (and map10 in the dev split)
+    get ``realworld_queries_per_map`` seeded random pairs of free cells, redrawn until A*
+    joins them: SLAM maps are littered with small free specks, where random pairs would
+    mostly measure the specks."""
     per_map = (config.quick_realworld_queries_per_map if quick
                else config.realworld_queries_per_map)
     every = config.quick_realworld_maps if quick else config.realworld_maps
@@ -171,7 +268,7 @@ def realworld_sets(config, quick: bool = False, data_dir: Path = DATA_DIR,
         name = Path(relative).stem
         grid, start, goal = maps.load_image_with_endpoints(path) if path.suffix == ".png" \
             else (maps.load(path), None, None)
-        if start is not None and goal is not None:
+        if start is not None and goal is not None and split_name(config) == "test":
             starts, goals = np.array([start]), np.array([goal])
         else:
             starts, goals = _reachable_pairs(grid, per_map, _rng(config, name), path)
@@ -202,7 +299,7 @@ def partial_set(config, quick: bool = False) -> QuerySet:
     ``partial_size``, from the seed."""
     count = config.quick_partial_maps if quick else config.partial_maps
     size = config.partial_size
-    key = jax.random.fold_in(jax.random.key(config.seed), PARTIAL_STREAM)
+    key = jax.random.fold_in(jax.random.key(split_seed(config)), PARTIAL_STREAM)
     batch = maps.generate(key, config.partial_kind, size, size, count)
     keep = np.asarray(batch.connected)
     if not keep.any():
@@ -265,14 +362,17 @@ def partial_config(options) -> partial.PartialConfig:
 def plan_partial(plan_fn, grids, starts, goals, options) -> planners.PlannerOutput:
     """Robots driven by ``plan_fn`` on partial maps (``partial.run``) as a planner's output:
     the travelled length (inf when the goal was not reached), the cells expanded by all of
-    a robot's plans, the wall time with sensing and replanning, compilation left out."""
+    a robot's plans, the cells its plans touched and it travelled, the wall time with
+    sensing and replanning, compilation left out. The expansions of a robot's many plans
+    are not summed (None)."""
     config = partial_config(options)
     partial.warm_up(grids, starts, goals, plan_fn, config)
     res = partial.run(grids, starts, goals, plan_fn, config)
     return planners.PlannerOutput(success=res.success,
                                   length=np.where(res.success, res.length, np.inf),
                                   final_cell=res.final_cell, expanded=res.expanded,
-                                  generated=res.generated, seconds=res.seconds)
+                                  generated=res.generated, touched=res.touched,
+                                  expansions=None, kernel_reached=None, seconds=res.seconds)
 
 
 def untrained(name: str, kernels: dict | None, options, shape) -> str | None:
@@ -319,10 +419,10 @@ def query_set(suite: str, config, name: str, quick: bool = False) -> QuerySet:
         if name in known:
             return next(realworld_sets(config, quick, only=paths[known.index(name)]))
     elif suite == "large":
-        known = [Path(m).name for m in config.large_maps]
+        every = list(large_maps(config, quick))
+        known = [Path(m).name for m in every]
         if name in known:
-            large = config.large_maps[known.index(name)]
-            return next(large_sets(config, quick, only=large))
+            return next(large_sets(config, quick, only=every[known.index(name)]))
     elif suite in ("partial", "ablation"):
         only = (partial_set if suite == "partial" else ablation_set)(config, quick)
         known = [only.name]
@@ -334,7 +434,18 @@ def query_set(suite: str, config, name: str, quick: bool = False) -> QuerySet:
 
 
 def query_sets(suite: str, config, quick: bool = False) -> Iterator[QuerySet]:
-    """The query sets of ``suite``; an unknown suite lists the known ones."""
+    """The query sets of ``suite`` (those named in ``eval.sets`` when it is set); an
+    unknown suite lists the known ones."""
+    wanted = None if config.get("sets") is None else set(config.sets)
+    if suite == "generalized" and wanted is not None:  # only those sizes are generated
+        counts = generalized_counts(config, quick)
+        return (generalized_set(config, size, count) for size, count in counts.items()
+                if f"{size}x{size}" in wanted)
+    every = _all_query_sets(suite, config, quick)
+    return every if wanted is None else (s for s in every if s.name in wanted)
+
+
+def _all_query_sets(suite: str, config, quick: bool) -> Iterator[QuerySet]:
     if suite == "generalized":
         return generalized_sets(config, quick)
     if suite == "houseexpo":
@@ -350,25 +461,113 @@ def query_sets(suite: str, config, quick: bool = False) -> Iterator[QuerySet]:
     raise ValueError(f"unknown suite {suite!r}; known suites: {', '.join(SUITES)}")
 
 
+# The rates of a row, each with its 95% bootstrap interval ``<rate>_ci95``.
+RATES = ("success_rate", "path_excess_pct", "search_pct", "generated_pct", "touched_pct",
+         "kernel_reach_pct")
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """A planner's per-query output on a set with what its metrics need: the optimal
+    lengths (inf: unsolvable), the goals and the map cells of each query."""
+
+    suite: str
+    maps: str
+    planner: str
+    out: planners.PlannerOutput
+    optimal: np.ndarray  # (N,) float64
+    goals: np.ndarray  # (N, 2)
+    cells: np.ndarray  # (N,) cells of each query's map
+    occupancy_pct: float
+    group: str = ""
+
+    @classmethod
+    def of(cls, query_set: QuerySet, planner: str, out: planners.PlannerOutput,
+           optimal_length) -> Outcome:
+        grids = query_set.grids
+        return cls(query_set.suite, query_set.name, planner, out,
+                   np.asarray(optimal_length, np.float64), np.asarray(query_set.goals),
+                   np.full(query_set.num_queries, grids.shape[-2] * grids.shape[-1]),
+                   metrics.occupancy_pct(grids), query_set.group)
+
+    @property
+    def queries(self) -> int:
+        return len(self.optimal)
+
+    def bootstrap_indices(self) -> np.ndarray:
+        """The set's resamples: the same for every planner of the set (paired)."""
+        return metrics.bootstrap_indices(self.queries, f"{self.suite}/{self.maps}")
+
+
+def rate_terms(outcome: Outcome) -> dict[str, metrics.Terms | None]:
+    """Each rate of ``RATES`` as per-query terms (None where it does not apply: the search
+    rates of a planner with no graph search, the kernel's reach of a planner that is not
+    a waypoint loop)."""
+    out = outcome.out
+    return {
+        "success_rate": metrics.success_terms(out.success),
+        "path_excess_pct": metrics.path_excess_terms(out.length, outcome.optimal,
+                                                     out.success),
+        "search_pct": (None if out.expanded is None
+                       else metrics.cells_terms(out.expanded, outcome.cells)),
+        "generated_pct": (None if out.generated is None
+                          else metrics.cells_terms(out.generated, outcome.cells)),
+        "touched_pct": metrics.cells_terms(out.touched, outcome.cells),
+        "kernel_reach_pct": (None if out.kernel_reached is None else
+                             metrics.kernel_reach_terms(out.kernel_reached,
+                                                        np.isfinite(outcome.optimal))),
+    }
+
+
+def outcome_row(outcome: Outcome) -> dict:
+    """One results row (DESIGN.md, results.json): the rates with their intervals, the
+    time per query, the distance left, the expansions per query and the occupancy."""
+    out, n = outcome.out, outcome.queries
+    row = {"suite": outcome.suite, "maps": outcome.maps, "planner": outcome.planner,
+           "queries": n}
+    terms = rate_terms(outcome)
+    indices = outcome.bootstrap_indices()
+    for rate in RATES:
+        row[rate] = None if terms[rate] is None else metrics.value(terms[rate])
+    row.update({
+        "time_per_query_s": metrics.time_per_query(out.seconds, n),
+        "dist_left": metrics.distance_left(out.final_cell, outcome.goals, out.success,
+                                           over="all"),
+        "expansions_total": (None if out.expansions is None
+                             else float(np.mean(out.expansions))),
+        "occupancy_pct": outcome.occupancy_pct,
+    })
+    for rate in RATES:
+        row[f"{rate}_ci95"] = None if terms[rate] is None else metrics.interval(terms[rate],
+                                                                                indices)
+    return row
+
+
 def summarise(query_set: QuerySet, planner: str, out: planners.PlannerOutput,
               optimal_length: np.ndarray) -> dict:
-    """One results row (DESIGN.md, results.json) for a planner's output on a set."""
-    grids = query_set.grids
-    cells = np.full(query_set.num_queries, grids.shape[-2] * grids.shape[-1])
-    return {
-        "suite": query_set.suite,
-        "maps": query_set.name,
-        "planner": planner,
-        "queries": query_set.num_queries,
-        "success_rate": metrics.success_rate(out.success),
-        "path_excess_pct": metrics.path_excess_pct(out.length, optimal_length, out.success),
-        "time_per_query_s": metrics.time_per_query(out.seconds, query_set.num_queries),
-        "dist_left": metrics.distance_left(out.final_cell, query_set.goals, out.success,
-                                           over="all"),
-        "search_pct": metrics.search_pct(out.expanded, cells),
-        "generated_pct": metrics.generated_pct(out.generated, cells),
-        "occupancy_pct": metrics.occupancy_pct(grids),
-    }
+    """One results row (:func:`outcome_row`) for a planner's output on a set."""
+    return outcome_row(Outcome.of(query_set, planner, out, optimal_length))
+
+
+def pooled(outcomes: list[Outcome]) -> Outcome:
+    """One planner's outcomes on the sets of a group as one, maps "<group> (all)": its
+    rows weigh every query alike, and its occupancy is the queries' maps' mean."""
+    first = outcomes[0]
+    weights = np.array([o.queries for o in outcomes], float)
+    return Outcome(first.suite, pooled_name(first.group), first.planner,
+                   planners.concatenate_outputs([o.out for o in outcomes]),
+                   *(np.concatenate([getattr(o, f) for o in outcomes])
+                     for f in ("optimal", "goals", "cells")),
+                   float(np.average([o.occupancy_pct for o in outcomes], weights=weights)),
+                   first.group)
+
+
+def pooled_outcomes(outcomes: list[Outcome]) -> list[Outcome]:
+    """One pooled outcome per (planner, group) of ``outcomes`` with two sets or more."""
+    parts: dict[tuple[str, str], list[Outcome]] = {}
+    for o in outcomes:
+        parts.setdefault((o.planner, o.group), []).append(o)
+    return [pooled(p) for p in parts.values() if len(p) > 1]
 
 
 def load_weights(planner_names, directory: Path | None, bag: tuple[str, ...],
@@ -400,8 +599,8 @@ def load_weights(planner_names, directory: Path | None, bag: tuple[str, ...],
 
 
 TABLE_COLUMNS = ("maps", "planner", "queries", "success_rate", "path_excess_pct",
-                 "search_pct", "generated_pct", "dist_left", "time_per_query_s",
-                 "occupancy_pct")
+                 "search_pct", "generated_pct", "touched_pct", "kernel_reach_pct",
+                 "expansions_total", "dist_left", "time_per_query_s", "occupancy_pct")
 
 
 def _cell(column: str, value) -> str:
@@ -412,20 +611,39 @@ def _cell(column: str, value) -> str:
     return f"{value:.2f}" if isinstance(value, float) else str(value)
 
 
+def row_cell(column: str, row: dict) -> str:
+    """A row's ``column`` for a table: the value, and its 95% interval where it has one
+    ("n/a": the metric does not apply, as for the search % of a planner with no graph
+    search)."""
+    text = _cell(column, row.get(column))
+    interval = row.get(f"{column}_ci95")
+    if interval is not None and text != "n/a":
+        text += f" [{interval[0]:.2f}, {interval[1]:.2f}]"
+    return text
+
+
+def _table(rows: list[dict], columns=TABLE_COLUMNS) -> list[str]:
+    return (["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+            + ["| " + " | ".join(row_cell(c, r) for c in columns) + " |" for r in rows])
+
+
 def markdown_tables(rows: list[dict]) -> str:
-    """One markdown table per suite, rows in the order given."""
+    """One markdown table per suite, rows in the order given, rates with their 95%
+    intervals in brackets."""
     parts = []
     for suite in dict.fromkeys(r["suite"] for r in rows):
-        parts += [f"## {suite}", "", "| " + " | ".join(TABLE_COLUMNS) + " |",
-                  "|" + "---|" * len(TABLE_COLUMNS)]
-        parts += ["| " + " | ".join(_cell(c, r[c]) for c in TABLE_COLUMNS) + " |"
-                  for r in rows if r["suite"] == suite]
-        parts.append("")
+        parts += [f"## {suite}", "", *_table([r for r in rows if r["suite"] == suite]), ""]
     return "\n".join(parts)
 
 
-# The paper's main table: these metrics per map size (cells "a / b / c / d").
-MAIN_METRICS = ("success_rate", "path_excess_pct", "search_pct", "time_per_query_s")
+# The paper's main table: these metrics per map size, one table each.
+MAIN_METRICS = ("success_rate", "path_excess_pct", "search_pct", "touched_pct",
+                "time_per_query_s")
+METRIC_TITLES = {"success_rate": "Success %", "path_excess_pct": "Path excess %",
+                 "search_pct": "Search % (cells expanded by graph searches)",
+                 "touched_pct": "Touched % (cells stepped on or expanded)",
+                 "kernel_reach_pct": "Kernel reach % (of the solvable queries)",
+                 "time_per_query_s": "Seconds per query"}
 # The suites' tables, titled as in the paper (results.md).
 TITLES = {"generalized": "Main table: unseen uniform + house maps (the paper's main table)",
           "houseexpo": "HouseExpo floor plans", "realworld": "Real-world maps",
@@ -448,18 +666,20 @@ PAPER_64 = {
     "VIN": {"success_rate": 26.2},
     "MPNet": {"success_rate": 16.27},
 }
+PAPER_METRICS = ("success_rate", "path_excess_pct", "search_pct", "time_per_query_s")
 # The planners of the paper's main table, in its order, and the searches added here.
 PAPER_PLANNERS = ("WPN", "WPN-view", "WPN-map", "A*", "VIN", "VIN64", "bagging", "view",
-                  "map", "MPNet", "WA*-1.5", "WA*-2", "WA*-5", "GBFS", "Dijkstra")
+                  "map", "MPNet", *planners.FRONT[1:], "Dijkstra")
 
 
 def paper_comparison(rows: list[dict], missing: list[dict] = (), maps: str = "64x64") -> str:
     """A markdown table of the generalized ``maps`` rows beside the paper's numbers
-    (``PAPER_64``): per metric "ours (paper)"; planners with no row are "not trained"
-    (their weights are missing) or "not run"."""
+    (``PAPER_64``): per metric "ours [95% interval] (paper)"; planners with no row are
+    "not trained" (their weights are missing) or "not run"."""
     by = {r["planner"]: r for r in rows if (r["suite"], r["maps"]) == ("generalized", maps)}
     absent = {m["planner"] for m in missing if (m["suite"], m["maps"]) == ("generalized", maps)}
-    lines = ["| planner | " + " | ".join(MAIN_METRICS) + " |", "|---|" + "---|" * 4]
+    lines = ["| planner | " + " | ".join(PAPER_METRICS) + " |",
+             "|---|" + "---|" * len(PAPER_METRICS)]
     for name in PAPER_PLANNERS:
         paper = PAPER_64.get(name, {})
         if name not in by:
@@ -467,44 +687,33 @@ def paper_comparison(rows: list[dict], missing: list[dict] = (), maps: str = "64
                 state = NOT_TRAINED if name in absent else "not run"
                 lines.append(f"| {name} | " + " | ".join(
                     f"{state} ({_cell(m, paper[m])})" if m in paper else state
-                    for m in MAIN_METRICS) + " |")
+                    for m in PAPER_METRICS) + " |")
             continue
         lines.append(f"| {name} | " + " | ".join(
-            _cell(m, by[name][m]) + (f" ({_cell(m, paper[m])})" if m in paper else "")
-            for m in MAIN_METRICS) + " |")
+            row_cell(m, by[name]) + (f" ({_cell(m, paper[m])})" if m in paper else "")
+            for m in PAPER_METRICS) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _main_cell(row: dict | None) -> str:
-    if row is None:
-        return NOT_TRAINED
-    return " / ".join(_cell(m, row[m]) for m in MAIN_METRICS)
-
-
-def _pooled(rows: list[dict]) -> dict:
-    """Rows of one planner on several sets as one row: means weighted by queries (path
-    excess by solved queries, as it averages over those)."""
-    queries = np.array([r["queries"] for r in rows], float)
-    solved = queries * np.array([r["success_rate"] for r in rows]) / 100.0
-    out = {"maps": "all", "planner": rows[0]["planner"], "queries": int(queries.sum())}
-    for column in TABLE_COLUMNS[3:]:
-        values = np.array([np.nan if r[column] is None else r[column] for r in rows], float)
-        weights = solved if column == "path_excess_pct" else queries
-        keep = np.isfinite(values) & (weights > 0)
-        out[column] = (float(np.average(values[keep], weights=weights[keep]))
-                       if keep.any() else float("nan"))
+def _per_set_tables(rows: list[dict], names: list[str], sets: list[str]) -> list[str]:
+    """One table per metric of MAIN_METRICS: planners x sets, "not trained" where a
+    planner has no row on a set."""
+    by = {(r["planner"], r["maps"]): r for r in rows}
+    out = []
+    for metric in MAIN_METRICS:
+        out += [f"{METRIC_TITLES[metric]}:", "", "| planner | " + " | ".join(sets) + " |",
+                "|---|" + "---|" * len(sets)]
+        out += [f"| {n} | " + " | ".join(
+            row_cell(metric, by[(n, m)]) if (n, m) in by else NOT_TRAINED for m in sets)
+            + " |" for n in names]
+        out.append("")
     return out
 
 
-def _flat_table(rows: list[dict], columns=TABLE_COLUMNS) -> list[str]:
-    return (["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-            + ["| " + " | ".join(_cell(c, r[c]) for c in columns) + " |" for r in rows])
-
-
 def paper_tables(rows: list[dict], missing: list[dict] = ()) -> str:
-    """The paper's tables from results rows: the main table (planners x map sizes:
-    success % / path excess % / search % / s per query), HouseExpo, large maps (pooled
-    over maps), partial maps, the ablation, and the maps' occupancy; ``missing`` (dicts of
+    """The paper's tables from results rows, rates with their 95% intervals: the main
+    table (planners x map sizes, a table per metric), HouseExpo, large maps (all maps
+    together), partial maps, the ablation, and the maps' occupancy; ``missing`` (dicts of
     ``suite``, ``maps``, ``planner``, ``reason``) appear as "not trained"."""
     parts = []
     suites = list(dict.fromkeys([*(r["suite"] for r in rows), *(m["suite"] for m in missing)]))
@@ -517,24 +726,22 @@ def paper_tables(rows: list[dict], missing: list[dict] = ()) -> str:
         if suite in ("generalized", "realworld"):
             sets = list(dict.fromkeys([*(r["maps"] for r in mine),
                                        *(m["maps"] for m in absent)]))
-            by = {(r["planner"], r["maps"]): r for r in mine}
-            parts += [f"Cells: {' / '.join(MAIN_METRICS)}.", "",
-                      "| planner | " + " | ".join(sets) + " |", "|---|" + "---|" * len(sets)]
-            parts += [f"| {n} | " + " | ".join(_main_cell(by.get((n, m))) for m in sets) + " |"
-                      for n in names]
-        else:
-            shown = []
-            for name in names:
-                of = [r for r in mine if r["planner"] == name]
-                shown.append(_pooled(of) if suite == "large" and len(of) > 1 else
-                             of[0] if of else None)
-            parts += _flat_table([r for r in shown if r is not None])
-            parts += [f"| n/a | {n} | {NOT_TRAINED} |" for n, r in zip(names, shown, strict=True)
-                      if r is None]
+            parts += _per_set_tables(mine, names, sets)
+            continue
+        pooled_rows = [r for r in mine if is_pooled(r["maps"])]
+        if suite in POOLED_SUITES and pooled_rows:
+            # A table per group of sets, every set's own row in "All rows".
+            for group in dict.fromkeys(r["maps"] for r in pooled_rows):
+                of = [r for r in pooled_rows if r["maps"] == group]
+                parts += [f"{group}:", "", *_table(of), ""]
+            continue
+        shown = {r["planner"] for r in mine}
+        parts += _table(mine)
+        parts += [f"| n/a | {n} | {NOT_TRAINED} |" for n in names if n not in shown]
         parts.append("")
-    occupancy = {(r["suite"], r["maps"]): r for r in rows}
-    parts += ["## Occupancy of the test maps", "", "| suite | maps | queries | occupancy % |",
+    parts += ["## Occupancy of the maps", "", "| suite | maps | queries | occupancy % |",
               "|---|---|---|---|"]
+    occupancy = {(r["suite"], r["maps"]): r for r in rows if not is_pooled(r["maps"])}
     parts += [f"| {s} | {m} | {r['queries']} | {r['occupancy_pct']:.2f} |"
               for (s, m), r in occupancy.items()]
     if missing:
@@ -621,5 +828,6 @@ def save_partial_figure(query_set: QuerySet, i: int, name: str, one, options,
 
 
 def save_tradeoff_figure(rows: list[dict], path: Path, title: str) -> None:
-    """Search % against path excess % of every planner of ``rows`` (the Pareto view)."""
-    viz.tradeoff_figure(rows, title=title).savefig(path, dpi=120)
+    """Search % against path excess % of every planner of ``rows`` that runs a graph
+    search (the Pareto view), with their 95% intervals."""
+    viz.save_figure(viz.tradeoff_figure(rows, title=title), path)

@@ -43,10 +43,6 @@ from wpn_jax.errors import WpnError
 DEFAULT_SHARD_SIZE = 250
 CONNECT_TIMEOUT_S = 5
 RUN_FILE = "run.json"
-# Fields of a shard result that are per-query arrays (the rest: "shard", "seconds",
-# "warm").
-ARRAYS = {"success": bool, "length": np.float64, "final_cell": np.int64,
-          "expanded": np.int64, "generated": np.int64}
 # (planner, grids shape) this process has planned before: its later shards are "warm".
 # The first run of a compiled program on XLA's CPU backend costs about half a compile
 # more (measured on jax 0.10.2, whether or not it was compiled ahead), so a set's time
@@ -181,7 +177,7 @@ def clear_caches() -> None:
     _SETS.clear()
     _SET_NAMES.clear()
     _kernels.cache_clear()
-    _planner.cache_clear()
+    run_planner.cache_clear()
     _partial_plan_fn.cache_clear()
     untrained.cache_clear()
 
@@ -198,7 +194,8 @@ def kernels(run: RunSpec) -> dict | None:
 
 
 @functools.lru_cache(maxsize=32)
-def _planner(name: str, run: RunSpec) -> planners.Planner:
+def run_planner(name: str, run: RunSpec) -> planners.Planner:
+    """Planner ``name`` of the run (its weights), built once per process."""
     return planners.get_planner(name, kernels(run) if name in planners.LEARNED else None,
                                 run.eval())
 
@@ -275,8 +272,8 @@ def enable_compile_cache(directory: str | os.PathLike | None = None) -> None:
 
 
 def compute_shard(spec: ShardSpec, fault_marker: str | None = None) -> dict:
-    """The shard's per-query results: ``success``, ``length``, ``final_cell``,
-    ``expanded``, ``generated`` (lists, JSON-ready) and ``seconds`` (its share of the
+    """The shard's per-query results: the fields of ``planners.QUERY_FIELDS`` (lists,
+    JSON-ready; None where the planner has none) and ``seconds`` (its share of the
     planner's wall time). ``fault_marker`` is for tests: if that file does not exist
     yet, create it and kill this process (a worker dying mid-shard)."""
     if fault_marker is not None:
@@ -295,10 +292,12 @@ def compute_shard(spec: ShardSpec, fault_marker: str | None = None) -> dict:
         out = benchmark.plan_partial(_partial_plan_fn(spec.planner, spec.run), grids, starts,
                                      goals, spec.run.eval())
     else:
-        out = _planner(spec.planner, spec.run)(grids, starts, goals)
+        out = run_planner(spec.planner, spec.run)(grids, starts, goals)
     n = spec.stop - spec.start
-    result = {field: np.asarray(getattr(out, field))[:n].astype(kind).tolist()
-              for field, kind in ARRAYS.items()}
+    # Per-query lists (JSON-ready), None for a field the planner does not have.
+    result = {field: None if getattr(out, field) is None
+              else np.asarray(getattr(out, field))[:n].astype(kind).tolist()
+              for field, kind in planners.QUERY_FIELDS.items()}
     result["shard"] = spec.shard_id
     result["seconds"] = float(out.seconds) * n / spec.padded  # padding is not the set's
     shape = (spec.suite == "partial", spec.planner, np.shape(grids), np.shape(starts))
@@ -377,13 +376,15 @@ def _differences(saved: dict, now: dict) -> list[str]:
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:
-    """A finished run: its rows, which shards were computed or loaded from a store, and
-    the planners left out for want of trained weights (:func:`missing`)."""
+    """A finished run: its rows, which shards were computed or loaded from a store, the
+    planners left out for want of trained weights (:func:`missing`), and the per-query
+    outcomes of the per-set rows (for paired comparisons)."""
 
     rows: list[dict]
     computed: list[str]
     loaded: list[str]
     missing: list[dict] = dataclasses.field(default_factory=list)
+    outcomes: list = dataclasses.field(default_factory=list)  # benchmark.Outcome per row
 
 
 def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
@@ -420,8 +421,8 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
         else:
             owners = _run_on_client(client, todo, fault_marker, finished, bar)
     computed = [spec.shard_id for spec in todo]
-    return Evaluation(gather_rows(run, specs, results, figures_dir, client, owners),
-                      computed, loaded, missing(run))
+    rows, outcomes = gather_rows(run, specs, results, figures_dir, client, owners)
+    return Evaluation(rows, computed, loaded, missing(run), outcomes)
 
 
 class ShardQueue:
@@ -527,17 +528,20 @@ def _run_on_client(client, todo: list[ShardSpec], fault_marker, finished: Callab
 
 def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
                 figures_dir: Path | None = None, client=None,
-                owners: dict | None = None) -> list[dict]:
+                owners: dict | None = None) -> tuple[list[dict], list[benchmark.Outcome]]:
     """One row per (suite, set, planner of the suite that has its weights) from the
-    shards' per-query results; the A* shards give the optimum of sets without one. Checks
-    that every query of every set was computed exactly once. With ``figures_dir``, the
-    figures of every set (:func:`save_figures`; ``client`` and ``owners``: where the shards
-    ran, to compute the figures' runs there)."""
+    shards' per-query results, and the per-query outcomes behind them; the A* shards give
+    the optimum of sets without one; the suites of ``benchmark.POOLED_SUITES`` also get a
+    row per planner of all their sets together. Checks that every query of every set was
+    computed exactly once. With ``figures_dir``, the figures of every set
+    (:func:`save_figures`; ``client`` and ``owners``: where the shards ran, to compute
+    the figures' runs there)."""
     groups: dict[tuple[str, str, str], list[ShardSpec]] = {}
     for spec in specs:
         groups.setdefault((spec.suite, spec.maps, spec.planner), []).append(spec)
-    rows, drawings = [], []
+    rows, outcomes, drawings = [], [], []
     for suite in run.suites:
+        of_suite = []
         for query_set in suite_sets(suite, run.eval_config, run.quick).values():
             names = list(dict.fromkeys(s.planner for s in specs
                                        if (s.suite, s.maps) == (suite, query_set.name)))
@@ -545,15 +549,20 @@ def gather_rows(run: RunSpec, specs: list[ShardSpec], results: dict,
                                           results) for name in names}
             optimal = (query_set.optimal_length if query_set.optimal_length is not None
                        else outputs["A*"].length)
-            mine = [benchmark.summarise(query_set, name, outputs[name], optimal)
+            mine = [benchmark.Outcome.of(query_set, name, outputs[name], optimal)
                     for name in run.suite_planners(suite) if name in outputs]
-            rows += mine
+            of_suite += mine
+            set_rows = [benchmark.outcome_row(o) for o in mine]
+            rows += set_rows
             batches = {name: max(s.padded for s in groups[(suite, query_set.name, name)])
                        for name in names}
-            drawings.append(Drawing(query_set, mine, optimal, batches))
+            drawings.append(Drawing(query_set, set_rows, optimal, batches))
+        outcomes += of_suite
+        if suite in benchmark.POOLED_SUITES:
+            rows += [benchmark.outcome_row(o) for o in benchmark.pooled_outcomes(of_suite)]
     if figures_dir is not None:
         save_figures(run, drawings, Path(figures_dir), client, owners)
-    return rows
+    return rows, outcomes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -643,10 +652,10 @@ def _concatenate(query_set, specs: list[ShardSpec], results: dict) -> planners.P
     if missing:
         raise DistributedError(f"shards never finished: {', '.join(missing)}")
     parts = [results[s.shard_id] for s in specs]
-    arrays = {field: np.concatenate([np.asarray(p[field], kind) for p in parts])
-              for field, kind in ARRAYS.items()}
-    arrays["final_cell"] = arrays["final_cell"].reshape(-1, 2)
-    return planners.PlannerOutput(**arrays, seconds=_set_seconds(specs, parts))
+    output = planners.concatenate_outputs(
+        planners.PlannerOutput(**{f: p[f] for f in planners.QUERY_FIELDS}, seconds=0.0)
+        for p in parts)
+    return dataclasses.replace(output, seconds=_set_seconds(specs, parts))
 
 
 def _set_seconds(specs, parts) -> float:

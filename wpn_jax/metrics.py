@@ -1,14 +1,35 @@
-"""The benchmark's metrics, one definition each (DESIGN.md, "Metrics").
+"""The benchmark's metrics, one definition each (DESIGN.md, "Metrics"), with their
+bootstrap intervals.
 
-Every function takes per-query NumPy arrays (one entry per query) and returns a float;
-every suite, planner and table uses these and nothing else. Rates are in percent.
+Every rate is a ratio of per-query sums, ``sum(num) / sum(den)`` (:class:`Terms`): success
+is solved / queries, path excess is the summed excess of the solved solvable queries over
+their count, search % is the summed per-query share of cells over the queries. The point
+value and its 95% bootstrap interval both come from the same terms, so a metric has one
+definition. Resampling queries with one seeded index matrix per query set
+(:func:`bootstrap_indices`) makes the intervals of different planners on the same queries
+paired, so their differences (:func:`paired_difference`) have intervals too.
 """
 
 from __future__ import annotations
 
+import zlib
+from typing import NamedTuple
+
 import numpy as np
 
 from wpn_jax.actions import DIAGONAL_COST
+
+# Resamples of the bootstrap: the 2.5% and 97.5% percentiles of 2,000 resamples move by
+# well under a tenth of the interval's width from one seed to the next.
+BOOTSTRAP_RESAMPLES = 2000
+CONFIDENCE = 0.95
+
+
+class Terms(NamedTuple):
+    """A rate's per-query numerators and denominators: the rate is sum(num) / sum(den)."""
+
+    num: np.ndarray  # (N,) float64
+    den: np.ndarray  # (N,) float64
 
 
 def _as_bool(x) -> np.ndarray:
@@ -22,6 +43,12 @@ def _as_float(x) -> np.ndarray:
 def _mean_or_nan(x: np.ndarray) -> float:
     # An empty selection (no failures, no solved queries) has no mean: NaN, not 0.
     return float(np.mean(x)) if x.size else float("nan")
+
+
+def value(terms: Terms) -> float:
+    """The rate of ``terms``: sum(num) / sum(den), NaN when nothing counts (den 0)."""
+    den = float(terms.den.sum())
+    return float(terms.num.sum()) / den if den > 0 else float("nan")
 
 
 def path_length(path, diagonal_cost: float = DIAGONAL_COST) -> float:
@@ -39,24 +66,74 @@ def path_length(path, diagonal_cost: float = DIAGONAL_COST) -> float:
     return float(np.count_nonzero(~diagonal) + diagonal_cost * np.count_nonzero(diagonal))
 
 
-def success_rate(success) -> float:
+# ----------------------------------------------------------------------------- the rates
+
+
+def success_terms(success) -> Terms:
     """Percent of queries solved. Unreachable queries stay in the denominator (as in the
     paper), so even an exact planner scores below 100% on maps with unreachable pairs."""
     success = _as_bool(success)
-    return 100.0 * _mean_or_nan(success.astype(np.float64))
+    return Terms(100.0 * success, np.ones(success.shape))
 
 
-def path_excess_pct(length, optimal_length, success) -> float:
-    """Mean of (length - optimal) / optimal in percent, over queries that the planner
-    solved and that are solvable with a positive optimal length."""
+def success_rate(success) -> float:
+    """:func:`success_terms` as a number."""
+    return value(success_terms(success))
+
+
+def path_excess_terms(length, optimal_length, success) -> Terms:
+    """(length - optimal) / optimal in percent, averaged over the queries that the planner
+    solved and that are solvable with a positive optimal length. A length shorter than
+    the optimum is a ValueError: the optimum or the path is wrong."""
     length, optimal, success = _as_float(length), _as_float(optimal_length), _as_bool(success)
     keep = success & np.isfinite(optimal) & (optimal > 0)
     if np.any(length[keep] < optimal[keep] - 1e-6):
         worst = int(np.flatnonzero(keep & (length < optimal - 1e-6))[0])
         raise ValueError(f"query {worst}: length {length[worst]} is shorter than the optimal "
                          f"length {optimal[worst]}; the optimum or the path is wrong")
-    excess = (length[keep] - optimal[keep]) / optimal[keep]
-    return 100.0 * _mean_or_nan(np.maximum(excess, 0.0))
+    excess = np.zeros(length.shape)
+    excess[keep] = np.maximum((length[keep] - optimal[keep]) / optimal[keep], 0.0)
+    return Terms(100.0 * excess, keep.astype(np.float64))
+
+
+def path_excess_pct(length, optimal_length, success) -> float:
+    """:func:`path_excess_terms` as a number (NaN when nothing solvable was solved)."""
+    return value(path_excess_terms(length, optimal_length, success))
+
+
+def cells_terms(cells, map_cells) -> Terms:
+    """Mean percent of the map's cells in ``cells`` (a per-query count) over the queries:
+    search % (cells expanded), generated % and touched %."""
+    cells, total = _as_float(cells), _as_float(map_cells)
+    return Terms(100.0 * cells / total, np.ones(cells.shape))
+
+
+def search_pct(expanded, map_cells) -> float:
+    """Mean percent of the map's cells expanded (closed) by all graph searches of a query."""
+    return value(cells_terms(expanded, map_cells))
+
+
+def generated_pct(generated, map_cells) -> float:
+    """Mean percent of the map's cells generated (expanded or put on the open list)."""
+    return value(cells_terms(generated, map_cells))
+
+
+def touched_pct(touched, map_cells) -> float:
+    """Mean percent of the map's cells a planner stepped on or expanded (its rollouts'
+    cells, its searches' expanded cells, the cells it collision-checked or updated)."""
+    return value(cells_terms(touched, map_cells))
+
+
+def kernel_reach_terms(kernel_reached, solvable) -> Terms:
+    """Percent of the solvable queries on which a waypoint planner's global kernel reached
+    the goal itself, before the final A*."""
+    reached, solvable = _as_bool(kernel_reached), _as_bool(solvable)
+    return Terms(100.0 * (reached & solvable), solvable.astype(np.float64))
+
+
+def kernel_reach_pct(kernel_reached, solvable) -> float:
+    """:func:`kernel_reach_terms` as a number."""
+    return value(kernel_reach_terms(kernel_reached, solvable))
 
 
 def distance_left(final_cell, goal, success, *, over: str = "failures") -> float:
@@ -76,16 +153,6 @@ def distance_left(final_cell, goal, success, *, over: str = "failures") -> float
     raise ValueError(f"over must be 'failures' or 'all', got {over!r}")
 
 
-def search_pct(expanded, map_cells) -> float:
-    """Mean percent of the map's cells expanded (closed) by all searches of a query."""
-    return 100.0 * _mean_or_nan(_as_float(expanded) / _as_float(map_cells))
-
-
-def generated_pct(generated, map_cells) -> float:
-    """Mean percent of the map's cells generated (expanded or put on the open list)."""
-    return search_pct(generated, map_cells)
-
-
 def occupancy_pct(grids) -> float:
     """Mean percent of obstacle cells per map; ``grids`` is (H, W), (N, H, W) or a list of
     maps of different shapes."""
@@ -98,7 +165,51 @@ def occupancy_pct(grids) -> float:
 
 
 def time_per_query(total_seconds: float, num_queries: int) -> float:
-    """Amortised wall time per query in seconds (a batch's time over its query count)."""
+    """Amortised wall time per query in seconds (a batch's wall time over its queries)."""
     if num_queries <= 0:
         raise ValueError(f"num_queries must be positive, got {num_queries}")
     return float(total_seconds) / num_queries
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def bootstrap_indices(num_queries: int, name: str,
+                      resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
+    """(resamples, num_queries) query indices drawn with replacement, seeded by ``name``
+    (a query set's, e.g. "generalized/64x64"): every planner of a set is resampled alike,
+    so that differences between planners are paired."""
+    if num_queries < 1:
+        raise ValueError(f"num_queries must be positive, got {num_queries}")
+    rng = np.random.default_rng([zlib.crc32(name.encode()), num_queries])
+    return rng.integers(0, num_queries, size=(resamples, num_queries), dtype=np.int32)
+
+
+def resampled(terms: Terms, indices: np.ndarray) -> np.ndarray:
+    """The rate on every resample of ``indices`` (R,): NaN where nothing counts."""
+    num, den = terms.num[indices].sum(axis=1), terms.den[indices].sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+
+def percentile_interval(samples: np.ndarray) -> list[float] | None:
+    """The central CONFIDENCE interval [low, high] of bootstrap ``samples`` (NaN ones
+    dropped; None when none is left)."""
+    samples = samples[np.isfinite(samples)]
+    if not samples.size:
+        return None
+    tail = 100.0 * (1.0 - CONFIDENCE) / 2.0
+    low, high = np.percentile(samples, [tail, 100.0 - tail])
+    return [float(low), float(high)]
+
+
+def interval(terms: Terms, indices: np.ndarray) -> list[float] | None:
+    """The 95% percentile-bootstrap interval of the rate of ``terms`` over ``indices``."""
+    return percentile_interval(resampled(terms, indices))
+
+
+def paired_difference(a: Terms, b: Terms, indices: np.ndarray) -> tuple[float, list | None]:
+    """Rate of ``a`` minus rate of ``b`` on the same queries, and its 95% paired-bootstrap
+    interval."""
+    return value(a) - value(b), percentile_interval(resampled(a, indices)
+                                                    - resampled(b, indices))

@@ -70,13 +70,16 @@ DEFAULT_CONFIG = PartialConfig()
 @dataclasses.dataclass(frozen=True, eq=False)
 class PlanOutput:
     """A planner's answer for a batch: paths from each robot's cell (row 0 = the cell),
-    padded with -1; ``expanded`` / ``generated`` are (B, H, W) masks or (B,) counts."""
+    padded with -1; ``expanded`` / ``generated`` / ``touched`` are (B, H, W) masks or (B,)
+    counts (``touched``: the cells expanded or stepped on by a kernel's rollouts; None:
+    the expanded ones)."""
 
     success: np.ndarray  # (B,) bool
     path: np.ndarray  # (B, L, 2) int
     path_len: np.ndarray  # (B,) int
     expanded: np.ndarray
     generated: np.ndarray
+    touched: np.ndarray | None = None
 
 
 PlanFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], PlanOutput]
@@ -95,6 +98,7 @@ class PartialResult:
     final_cell: np.ndarray  # (B, 2)
     expanded: np.ndarray  # (B,) int64
     generated: np.ndarray  # (B,) int64
+    touched: np.ndarray  # (B,) int64: cells the plans touched, and the cells travelled
     expanded_mask: np.ndarray | None  # (B, H, W) union over planner calls, if masks given
     plans: np.ndarray  # (B,) int: planner calls; replans = plans - 1
     replans: np.ndarray  # (B,) int
@@ -267,9 +271,10 @@ def make_wpn_plan_fn(kernel, *, max_it: int, **options) -> PlanFn:
         success, path_len = np.zeros(b, bool), np.zeros(b, np.int64)
         success[rows] = np.asarray(res.success)[pos]
         path_len[rows] = np.asarray(res.path_len)[pos]
-        emask, gmask = np.zeros((b, h, w), bool), np.zeros((b, h, w), bool)
+        emask, gmask, tmask = (np.zeros((b, h, w), bool) for _ in range(3))
         emask[rows], gmask[rows] = res.expanded_mask[pos], res.generated_mask[pos]
-        return PlanOutput(success, path, path_len, emask, gmask)
+        tmask[rows] = res.touched_mask[pos]
+        return PlanOutput(success, path, path_len, emask, gmask, tmask)
 
     return plan_fn
 
@@ -395,7 +400,7 @@ def run(grids, starts, goals, plan_fn: PlanFn, config: PartialConfig = DEFAULT_C
     at = np.zeros(b, np.int64)  # index of the robot's cell in its plan
     need = np.ones(b, bool)
     last_cell, last_known = np.full((b, 2), -1), np.full(b, -1)
-    expanded = generated = None
+    expanded = generated = touched = None
     plan_seconds = 0.0
     frames = [] if record is not None else None
     while True:
@@ -415,6 +420,8 @@ def run(grids, starts, goals, plan_fn: PlanFn, config: PartialConfig = DEFAULT_C
             plans += ask
             expanded = _union(expanded, out.expanded, ask)
             generated = _union(generated, out.generated, ask)
+            touched = _union(touched, out.expanded if out.touched is None else out.touched,
+                             ask)
             reason[ask & ~np.asarray(out.success, bool)] = NO_PLAN
             ok = ask & np.asarray(out.success, bool)
             path = np.asarray(out.path)
@@ -460,9 +467,23 @@ def run(grids, starts, goals, plan_fn: PlanFn, config: PartialConfig = DEFAULT_C
     return PartialResult(
         success=success, length=length, path=travelled, path_len=(steps + 1).astype(np.int32),
         final_cell=cell, expanded=expanded_n, generated=generated_n,
+        touched=_touched(touched, travelled, steps, (h, w)),
         expanded_mask=expanded if masks else None, plans=plans,
         replans=np.maximum(plans - 1, 0), steps=steps, stop_reason=reason, known=known,
         seconds=time.perf_counter() - began, plan_seconds=plan_seconds, frames=frames)
+
+
+def _touched(planned, travelled, steps, shape) -> np.ndarray:
+    """(B,) cells the plans touched (masks or counts) and the robots travelled: distinct
+    when the plans gave masks; else the plans' counts and the distinct cells travelled."""
+    b = len(travelled)
+    on_path = np.zeros((b, *shape), bool)
+    robot, step = np.nonzero(np.arange(travelled.shape[1])[None] <= steps[:, None])
+    on_path[robot, travelled[robot, step, 0], travelled[robot, step, 1]] = True
+    if planned is not None and planned.ndim == 3:
+        return (planned | on_path).reshape(b, -1).sum(1)
+    counts = np.zeros(b, np.int64) if planned is None else planned
+    return counts + on_path.reshape(b, -1).sum(1)
 
 
 def optimal_lengths(grids, starts, goals) -> np.ndarray:

@@ -25,17 +25,48 @@ from wpn_jax.models.cae import precompile_encode
 
 @dataclasses.dataclass(frozen=True)
 class PlannerOutput:
-    """Per-query results of one planner on a batch; ``seconds`` is the batch's wall time."""
+    """Per-query results of one planner on a batch; ``seconds`` is the batch's wall time.
+
+    One accounting for every planner (DESIGN.md, "Search space"): ``expanded``,
+    ``generated`` and ``expansions`` count graph searches only and are None for a planner
+    that runs none (a rollout, VIN, MPNet); ``touched`` is every cell a planner stepped
+    on or expanded, for every planner.
+    """
 
     success: np.ndarray  # (N,) bool
     length: np.ndarray  # (N,) float64, inf where not solved
     final_cell: np.ndarray  # (N, 2) int, where the planner stopped (the goal when solved)
-    expanded: np.ndarray  # (N,) int, distinct cells closed by all searches of the query
-    generated: np.ndarray  # (N,) int, distinct cells expanded or put on the open list
+    expanded: np.ndarray | None  # (N,) int, distinct cells closed by all searches
+    generated: np.ndarray | None  # (N,) int, distinct cells expanded or put on the open list
+    touched: np.ndarray  # (N,) int, distinct cells stepped on (rollouts) or expanded
+    expansions: np.ndarray | None  # (N,) int, expansions summed over the query's searches
+    kernel_reached: np.ndarray | None  # (N,) bool, waypoint planners: the kernel reached
     seconds: float
 
 
 Planner = Callable[[np.ndarray, np.ndarray, np.ndarray], PlannerOutput]
+# The per-query fields of a PlannerOutput (all but ``seconds``) and their types; those
+# that may be None for a planner.
+QUERY_FIELDS = {"success": bool, "length": np.float64, "final_cell": np.int64,
+                "expanded": np.int64, "generated": np.int64, "touched": np.int64,
+                "expansions": np.int64, "kernel_reached": bool}
+OPTIONAL_FIELDS = ("expanded", "generated", "expansions", "kernel_reached")
+
+
+def concatenate_outputs(outputs) -> PlannerOutput:
+    """Outputs of one planner on consecutive batches as one, queries in order, seconds
+    summed. A field is None in the result when it is None in every part."""
+    outputs = list(outputs)
+    fields = {}
+    for name, kind in QUERY_FIELDS.items():
+        parts = [getattr(o, name) for o in outputs]
+        given = [p is not None for p in parts]
+        if any(given) and not all(given):
+            raise ValueError(f"PlannerOutput field {name!r} is None in some parts only")
+        fields[name] = (np.concatenate([np.asarray(p, kind) for p in parts])
+                        if all(given) else None)
+    fields["final_cell"] = fields["final_cell"].reshape(-1, 2)
+    return PlannerOutput(**fields, seconds=float(sum(o.seconds for o in outputs)))
 
 
 def _search_planner(grids, starts, goals, **options) -> PlannerOutput:
@@ -47,19 +78,24 @@ def _search_planner(grids, starts, goals, **options) -> PlannerOutput:
     seconds = time.perf_counter() - began
     # A search either reaches the goal or never leaves the start.
     final_cell = np.where(result.success[:, None], goals, starts)
+    # One search a query: its expansions are its distinct expanded cells (A* never
+    # reopens a cell), and the cells it touched are those (the path's included).
     return PlannerOutput(success=result.success, length=result.length, final_cell=final_cell,
-                         expanded=result.expanded, generated=result.generated, seconds=seconds)
+                         expanded=result.expanded, generated=result.generated,
+                         touched=result.expanded, expansions=result.expanded,
+                         kernel_reached=None, seconds=seconds)
 
 
 # The classic searches: options of wpn_jax.astar, one entry per planner name.
 SEARCH_OPTIONS: dict[str, dict] = {
     "A*": {"weight": 1.0},
     "Dijkstra": {"weight": 0.0},
-    "WA*-1.5": {"weight": 1.5},
-    "WA*-2": {"weight": 2.0},
-    "WA*-5": {"weight": 5.0},
+    **{f"WA*-{w:g}": {"weight": w} for w in (1.25, 1.5, 2.0, 3.0, 5.0, 10.0)},
     "GBFS": {"greedy": True},
 }
+# The classic front, in order of falling search: A*, weighted A* by weight, greedy
+# best-first (weight -> infinity). Every learned planner is placed against it.
+FRONT = ("A*", "WA*-1.25", "WA*-1.5", "WA*-2", "WA*-3", "WA*-5", "WA*-10", "GBFS")
 
 PLANNERS: dict[str, Planner] = {
     name: functools.partial(_search_planner, **options)
@@ -82,19 +118,20 @@ def distinct_cells(traces: np.ndarray, width: int) -> np.ndarray:
     return 1 + (np.diff(flat, axis=1) != 0).sum(axis=1)
 
 
-def trace_output(traces, goals, seconds: float) -> PlannerOutput:
+def trace_output(traces, goals, seconds: float, touched=None) -> PlannerOutput:
     """The PlannerOutput of single-shot rollouts, traces (N, T + 1, 2) ending where each
-    stopped: solved when the last cell is the goal; searched cells are the distinct cells
-    visited (a rollout searches nothing else)."""
+    stopped: solved when the last cell is the goal. A rollout runs no graph search; it
+    touched the distinct cells of its trace, or ``touched`` (N,) when given (a bag: every
+    member's traces)."""
     traces = np.asarray(traces)
     final = traces[:, -1]
     success = np.all(final == np.asarray(goals), axis=1)
-    # Any width above the largest column codes cells uniquely.
-    searched = distinct_cells(traces, int(traces[..., 1].max()) + 1)
+    if touched is None:  # any width above the largest column codes cells uniquely
+        touched = distinct_cells(traces, int(traces[..., 1].max()) + 1)
     return PlannerOutput(success=success,
                          length=np.where(success, rollout.trace_lengths(traces), np.inf),
-                         final_cell=final, expanded=searched, generated=searched,
-                         seconds=seconds)
+                         final_cell=final, expanded=None, generated=None, touched=touched,
+                         expansions=None, kernel_reached=None, seconds=seconds)
 
 
 def timed_rollout(make_policy, grids, starts, goals, max_steps: int) -> PlannerOutput:
@@ -293,8 +330,8 @@ LEARNED["VIN64"] = lambda k, o: vin_planner(weights=OWN_WEIGHTS_NAMES["VIN64"],
 def mpnet_planner(weights: str = "mpnet64", *, loaded=None) -> Planner:
     """MPNet with the exported weights ``weights/<weights>`` (loaded on the first call) or
     ``loaded`` = (network, cae, config) of ``mpnet_training.load_mpnet``; its planning
-    options are the weights' config's ``eval.mpnet``. Searched cells: the distinct cells
-    collision-checked (expanded = generated). Timed: encoding and planning, not the
+    options are the weights' config's ``eval.mpnet``. MPNet runs no graph search; it
+    touches the distinct cells it collision-checked. Timed: encoding and planning, not the
     compilation or the loading."""
     from wpn_jax.checkpoint import WEIGHTS_DIR
     from wpn_jax.models import mpnet
@@ -315,8 +352,9 @@ def mpnet_planner(weights: str = "mpnet64", *, loaded=None) -> Planner:
         result = mpnet.plan_batch(network, cae, grids, starts, goals,
                                   **config.eval.mpnet.to_dict())
         return PlannerOutput(success=result.success, length=result.length,
-                             final_cell=result.final_cell, expanded=result.searched,
-                             generated=result.searched, seconds=result.seconds)
+                             final_cell=result.final_cell, expanded=None, generated=None,
+                             touched=result.searched, expansions=None, kernel_reached=None,
+                             seconds=result.seconds)
 
     return plan
 

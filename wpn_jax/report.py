@@ -1,0 +1,445 @@
+"""The report that writes RESULTS.md, on the test split: what a reviewer asks of a result.
+
+Beside the suites' tables (:mod:`wpn_jax.benchmark`), the report gives
+
+- the paired-bootstrap differences the paper's claims rest on (WPN against A*; the
+  waypoint planners against GBFS and WA*-2), in search % and in path excess;
+- the classic front: search % against path excess % of A*, the weighted A* sweep and
+  GBFS, with WPN over its loop settings and every waypoint planner placed against it
+  (:func:`placements`: beyond, on or dominated, and by how much at equal path excess);
+- the generalized 64x64 rows on more test seeds (mean and sd over the seeds);
+- one query alone (batch of 1, warm) beside the amortized time per query;
+- the commit it was made from.
+
+The extra runs (the loop settings, the seeds) are evaluations like the main one, sharded
+the same way (:mod:`wpn_jax.distributed`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import ml_collections
+import numpy as np
+
+from wpn_jax import benchmark, distributed, metrics, planners, viz
+
+REPO = Path(__file__).resolve().parent.parent
+WAYPOINT_PLANNERS = benchmark.WPN_PLANNERS
+# (planner, reference) pairs of the paper's claims: WPN's search against A*'s, and the
+# waypoint planners against the greedy end of the classic front.
+PAIRS = (("WPN", "A*"), ("WPN", "GBFS"), ("WPN", "WA*-2"), ("WPN-view", "GBFS"),
+         ("WPN-view", "WA*-2"), ("WPN-map", "GBFS"), ("WPN-map", "WA*-2"))
+PAIRED_METRICS = ("search_pct", "path_excess_pct")
+LATENCY_PLANNERS = ("A*", "GBFS", "WPN", "WPN-view", "VIN")
+LATENCY_SET = ("generalized", "64x64")
+# The paper's latencies (s per map, Python, one map at a time), DESIGN.md.
+PAPER_LATENCY = {"A*": 0.0327, "WPN": 1.667}
+FRONT_SERIES = "classic front (A*, WA*-w, GBFS)"
+LOOP_SERIES = "WPN over its loop (max_it, waypoint every)"
+
+
+def commit() -> str:
+    """The commit the checkout is at, with a note when it has uncommitted changes."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                              text=True, check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=REPO, capture_output=True, text=True, check=True,
+                               timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (not a git checkout)"
+    return head + (" with uncommitted changes" if dirty else "")
+
+
+# ----------------------------------------------------------------------------- extra runs
+
+
+def with_eval(config: ml_collections.ConfigDict, **fields) -> ml_collections.ConfigDict:
+    """A copy of the experiment ``config`` with these ``eval`` fields changed."""
+    out = ml_collections.ConfigDict(config.to_dict())
+    for key, value in fields.items():
+        out.eval[key] = value
+    return out
+
+
+def loop_label(max_it: int, every: int, legal_moves_only: bool) -> str:
+    return (f"max_it {max_it}, every {every}"
+            + ("" if legal_moves_only else ", the kernels' own moves"))
+
+
+def front_runs(config, suites, *, quick: bool, weights, shard_size) -> dict:
+    """{label: RunSpec}: WPN alone on the full-map ``suites`` for each loop setting of
+    ``eval.front_wpn_loops`` ((max_it, waypoint_every, legal_moves_only) each)."""
+    full_map = tuple(s for s in suites if s not in ("partial", "ablation"))
+    runs = {}
+    for max_it, every, legal in config.eval.front_wpn_loops:
+        variant = with_eval(config, wpn_max_it=int(max_it), wpn_waypoint_every=int(every),
+                            wpn_legal_moves_only=bool(legal))
+        runs[loop_label(max_it, every, legal)] = distributed.RunSpec.make(
+            variant, ("WPN",), full_map, quick=quick, weights=weights, shard_size=shard_size)
+    return runs
+
+
+def replicate_runs(config, names, *, quick: bool, weights, shard_size) -> dict:
+    """{seed: RunSpec}: the generalized 64x64 set on each of ``eval.test_replicate_seeds``
+    with every planner of the run."""
+    runs = {}
+    for seed in config.eval.test_replicate_seeds:
+        variant = with_eval(config, seed=int(seed), sets=(LATENCY_SET[1],))
+        runs[int(seed)] = distributed.RunSpec.make(variant, names, ("generalized",),
+                                                   quick=quick, weights=weights,
+                                                   shard_size=shard_size)
+    return runs
+
+
+# ----------------------------------------------------------------------------- latency
+
+
+def latency(run: distributed.RunSpec, names=LATENCY_PLANNERS, queries: int = 30) -> list[dict]:
+    """Each planner of ``names`` that the run has, on the first ``queries`` queries of the
+    generalized 64x64 set one at a time (batch of 1), after a warm-up call that compiles:
+    the median and the 90th percentile of a call's wall time."""
+    suite, maps = LATENCY_SET
+    if suite not in run.suites:
+        return []
+    sets = distributed.suite_sets(suite, run.eval_config, run.quick)
+    if maps not in sets:
+        return []
+    query_set = sets[maps]
+    count = min(queries, query_set.num_queries)
+    rows = []
+    for name in names:
+        if name not in run.suite_planners(suite) or distributed.untrained(
+                name, run, query_set.grids.shape[-2:]) is not None:
+            continue
+        plan = distributed.run_planner(name, run)
+
+        def one(i, plan=plan):
+            began = time.perf_counter()
+            plan(query_set.grids[i:i + 1], query_set.starts[i:i + 1], query_set.goals[i:i + 1])
+            return time.perf_counter() - began
+        one(0)  # compiles for a batch of one
+        times = np.array([one(i) for i in range(count)])
+        rows.append({"planner": name, "queries": count,
+                     "latency_median_s": float(np.median(times)),
+                     "latency_p90_s": float(np.percentile(times, 90))})
+    return rows
+
+
+# ----------------------------------------------------------------------------- the front
+
+
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """A planner against the classic front on one set: at its path excess the front
+    (linear between its points, flat beyond GBFS) searches ``front_search`` %; ``gap`` is
+    the planner's search minus that, with its paired-bootstrap interval."""
+
+    planner: str
+    maps: str
+    search: float
+    excess: float
+    front_search: float
+    gap: float
+    gap_ci: list | None
+
+    @property
+    def verdict(self) -> str:
+        if self.gap_ci is None:
+            return "not placed"
+        if self.gap_ci[1] < 0:
+            return "beyond the front"
+        if self.gap_ci[0] > 0:
+            return "dominated by the front"
+        return "on the front"
+
+    def sentence(self) -> str:
+        ratio = self.search / self.front_search if self.front_search > 0 else float("nan")
+        ci = "" if self.gap_ci is None else f" [{self.gap_ci[0]:+.2f}, {self.gap_ci[1]:+.2f}]"
+        return (f"{self.planner} on {self.maps}: {self.verdict}. At its path excess of "
+                f"{self.excess:.2f}% it searches {self.search:.2f}% of the cells, the front "
+                f"{self.front_search:.2f}%: {self.gap:+.2f} points{ci}, {ratio:.2f}x the "
+                "front's search.")
+
+
+def front_search_at(excess: np.ndarray, search: np.ndarray, at: float) -> float:
+    """The least search the front's points (``excess``, ``search``) reach at path excess
+    ``at`` or less, linear between points: a planner with more excess than a point
+    could have had that point's search."""
+    order = np.argsort(excess, kind="stable")
+    ex, se = excess[order], np.minimum.accumulate(search[order])
+    return float(np.interp(at, ex, se))
+
+
+def _stats(outcome: benchmark.Outcome, indices: np.ndarray) -> dict[str, tuple]:
+    terms = benchmark.rate_terms(outcome)
+    return {m: (metrics.value(terms[m]), metrics.resampled(terms[m], indices))
+            for m in PAIRED_METRICS}
+
+
+def placements(outcomes: list[benchmark.Outcome], planners_to_place) -> list[Placement]:
+    """Each of ``planners_to_place`` (names; outcomes may hold several sets, and loop
+    settings as planners named "WPN (max_it M, every E)") against the front of its set."""
+    by_set: dict[tuple[str, str], dict[str, benchmark.Outcome]] = {}
+    for o in outcomes:
+        by_set.setdefault((o.suite, o.maps), {})[o.planner] = o
+    out = []
+    for (_, maps), mine in by_set.items():
+        front = [mine[n] for n in planners.FRONT if n in mine]
+        if len(front) < 2:
+            continue
+        indices = front[0].bootstrap_indices()
+        points = [_stats(o, indices) for o in front]
+        ex = np.array([p["path_excess_pct"][0] for p in points])
+        se = np.array([p["search_pct"][0] for p in points])
+        ex_r = np.stack([p["path_excess_pct"][1] for p in points])  # (front, R)
+        se_r = np.stack([p["search_pct"][1] for p in points])
+        for name in planners_to_place:
+            if name not in mine or mine[name].out.expanded is None:
+                continue
+            stats = _stats(mine[name], indices)
+            (excess, ex_p), (search, se_p) = (stats["path_excess_pct"], stats["search_pct"])
+            at = front_search_at(ex, se, excess)
+            gaps = np.array([s - front_search_at(ex_r[:, r], se_r[:, r], e)
+                             if np.isfinite(e) and np.all(np.isfinite(ex_r[:, r])) else np.nan
+                             for r, (e, s) in enumerate(zip(ex_p, se_p, strict=True))])
+            out.append(Placement(name, maps, search, excess, at, search - at,
+                                 metrics.percentile_interval(gaps)))
+    return out
+
+
+def _loop_outcomes(front: dict[str, distributed.Evaluation]) -> list[benchmark.Outcome]:
+    """The loop settings' WPN outcomes, each renamed "WPN (<its loop>)"."""
+    return [dataclasses.replace(o, planner=f"WPN ({label})")
+            for label, evaluation in front.items() for o in evaluation.outcomes]
+
+
+def front_rows(main: distributed.Evaluation, front: dict[str, distributed.Evaluation],
+               suite: str) -> dict[str, list[dict]]:
+    """Per set of ``suite``: the rows its front figure and table show, each with a
+    ``series`` (the classic front, WPN over its loop, each waypoint planner alone) and a
+    ``label``."""
+    sets: dict[str, list[dict]] = {}
+    for row in main.rows:
+        if row["suite"] != suite or benchmark.is_pooled(row["maps"]):
+            continue
+        name = row["planner"]
+        if name in planners.FRONT:
+            sets.setdefault(row["maps"], []).append({**row, "series": FRONT_SERIES,
+                                                     "label": name})
+    for label, evaluation in front.items():
+        for row in evaluation.rows:
+            if row["suite"] == suite and row["maps"] in sets:
+                sets[row["maps"]].append({**row, "series": LOOP_SERIES, "label": label})
+    for row in main.rows:
+        if (row["suite"] == suite and row["maps"] in sets
+                and row["planner"] in WAYPOINT_PLANNERS):
+            sets[row["maps"]].append({**row, "series": row["planner"], "label": row["planner"]})
+    for rows in sets.values():  # the classic front in its order, the loop by max_it
+        rows.sort(key=lambda r: (r["series"] != FRONT_SERIES, r["series"] != LOOP_SERIES))
+    return sets
+
+
+# ----------------------------------------------------------------------------- the text
+
+
+def _interval(ci) -> str:
+    return "n/a" if ci is None else f"[{ci[0]:+.2f}, {ci[1]:+.2f}]"
+
+
+def paired_table(outcomes: list[benchmark.Outcome], suite: str = "generalized") -> str:
+    """The paired-bootstrap differences of PAIRS on every set of ``suite``: planner minus
+    reference, in search points and path-excess points, with 95% intervals."""
+    by_set: dict[str, dict[str, benchmark.Outcome]] = {}
+    for o in outcomes:
+        if o.suite == suite:
+            by_set.setdefault(o.maps, {})[o.planner] = o
+    lines = ["| planner - reference | " + " | ".join(by_set) + " |",
+             "|---|" + "---|" * len(by_set)]
+    for a, b in PAIRS:
+        cells = []
+        for mine in by_set.values():
+            if a not in mine or b not in mine:
+                cells.append("not run")
+                continue
+            indices = mine[a].bootstrap_indices()
+            ta, tb = benchmark.rate_terms(mine[a]), benchmark.rate_terms(mine[b])
+            parts = []
+            for metric in PAIRED_METRICS:
+                diff, ci = metrics.paired_difference(ta[metric], tb[metric], indices)
+                parts.append(f"{diff:+.2f} {_interval(ci)}")
+            cells.append(" / ".join(parts))
+        lines.append(f"| {a} - {b} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def front_table(rows_by_set: dict[str, list[dict]]) -> str:
+    """The front's points per set: search % and path excess % with their intervals."""
+    lines = ["| maps | series | point | search % | path excess % | ms / query |",
+             "|---|---|---|---|---|---|"]
+    for maps, rows in rows_by_set.items():
+        lines += [f"| {maps} | {r['series']} | {r['label']} | "
+                  f"{benchmark.row_cell('search_pct', r)} | "
+                  f"{benchmark.row_cell('path_excess_pct', r)} | "
+                  f"{1000 * r['time_per_query_s']:.3g} |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def replicate_table(seed_rows: dict[int, list[dict]], main_rows: list[dict]) -> str:
+    """The generalized 64x64 rows on the replicate seeds: mean +- sd over them per
+    metric, the main run's (seed of the test split) beside."""
+    metrics_shown = ("success_rate", "path_excess_pct", "search_pct", "touched_pct",
+                     "kernel_reach_pct")
+    main = {r["planner"]: r for r in main_rows
+            if (r["suite"], r["maps"]) == LATENCY_SET}
+    names = list(dict.fromkeys(r["planner"] for rows in seed_rows.values() for r in rows))
+    lines = ["| planner | " + " | ".join(metrics_shown) + " |",
+             "|---|" + "---|" * len(metrics_shown)]
+    for name in names:
+        cells = []
+        for metric in metrics_shown:
+            values = [r[metric] for rows in seed_rows.values() for r in rows
+                      if r["planner"] == name and r[metric] is not None]
+            if not values:
+                cells.append("n/a")
+                continue
+            sd = statistics.stdev(values) if len(values) > 1 else 0.0
+            mine = main.get(name, {}).get(metric)
+            cells.append(f"{statistics.mean(values):.2f} ± {sd:.2f}"
+                         + (f" ({mine:.2f})" if mine is not None else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def latency_table(latencies: list[dict], main_rows: list[dict]) -> str:
+    """One query alone beside the amortized time per query (and the paper's latency)."""
+    amortized = {r["planner"]: r["time_per_query_s"] for r in main_rows
+                 if (r["suite"], r["maps"]) == LATENCY_SET}
+    base = next((r["latency_median_s"] for r in latencies if r["planner"] == "A*"), None)
+    lines = ["| planner | latency, median ms | p90 ms | x A*'s latency | amortized ms / query "
+             "| paper's s per map |", "|---|---|---|---|---|---|"]
+    for r in latencies:
+        ratio = f"{r['latency_median_s'] / base:.1f}" if base else "n/a"
+        paper = PAPER_LATENCY.get(r["planner"])
+        lines.append(f"| {r['planner']} | {1000 * r['latency_median_s']:.3g} | "
+                     f"{1000 * r['latency_p90_s']:.3g} | {ratio} | "
+                     f"{1000 * amortized.get(r['planner'], float('nan')):.3g} | "
+                     f"{'n/a' if paper is None else paper} |")
+    return "\n".join(lines) + "\n"
+
+
+def save_front_figures(rows_by_suite: dict[str, dict[str, list[dict]]], directory: Path
+                       ) -> list[Path]:
+    """A front figure per suite (a panel per set): ``front-<suite>.png`` and ``.svg``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for suite, sets in rows_by_suite.items():
+        path = directory / f"front-{suite}.png"
+        viz.save_figure(viz.front_figure(
+            sets, x="path_excess_pct", y="search_pct",
+            title=f"{suite}: search against path excess, 95% intervals"), path)
+        paths.append(path)
+    return paths
+
+
+# ----------------------------------------------------------------------------- RESULTS.md
+
+
+@dataclasses.dataclass(frozen=True)
+class Report:
+    """What RESULTS.md is made of: the main run and the extra ones."""
+
+    config: ml_collections.ConfigDict
+    main: distributed.Evaluation
+    front: dict[str, distributed.Evaluation]  # loop label -> WPN alone with that loop
+    replicates: dict[int, distributed.Evaluation]  # test seed -> the 64x64 rows
+    latencies: list[dict]
+
+    def rows(self) -> list[dict]:
+        """Every row behind the report (results/RESULTS.json): the main run's, the loop
+        settings' (``loop``), the replicate seeds' (``seed``) and the latencies'."""
+        out = [dict(r, run="main") for r in self.main.rows]
+        out += [dict(r, run="front", loop=label) for label, e in self.front.items()
+                for r in e.rows]
+        out += [dict(r, run="replicate", seed=seed) for seed, e in self.replicates.items()
+                for r in e.rows]
+        out += [dict(r, run="latency", suite=LATENCY_SET[0], maps=LATENCY_SET[1])
+                for r in self.latencies]
+        return out
+
+
+def _replicate_queries(report: Report) -> str:
+    counts = {r["queries"] for e in report.replicates.values() for r in e.rows}
+    return "/".join(f"{c:,}" for c in sorted(counts)) or "no"
+
+
+def summary(placed: list[Placement]) -> str:
+    """A sentence per placed planner, the largest maps first."""
+    order = {m: i for i, m in enumerate(sorted({p.maps for p in placed},
+                                               key=lambda m: -int(m.split("x")[0])
+                                               if "x" in m else 0))}
+    return "\n".join(f"- {p.sentence()}" for p in sorted(placed, key=lambda p: order[p.maps]))
+
+
+def markdown(report: Report, header: str, figures: list[Path], where: Path) -> str:
+    """RESULTS.md: header, the split, the paper comparison, the front (figure, table,
+    sentences), the paired differences, the replicates, the latency, then the tables."""
+    config = report.config.eval
+    suite = "generalized"
+    loops = _loop_outcomes(report.front)
+    placed = placements(report.main.outcomes + loops, WAYPOINT_PLANNERS)
+    rows_by_set = front_rows(report.main, report.front, suite)
+    seeds = ", ".join(str(s) for s in report.replicates)
+    parts = [
+        header, "",
+        f"Every table here is the **{benchmark.split_label(config)}** split, made once for "
+        "this report; everything that chose a setting (the scripts in `benchmarks/`, the "
+        "notebooks, training's selection) ran on the dev split "
+        f"({benchmark.split_label(with_eval(report.config, split='dev', seed=None).eval)}). "
+        "Rates carry 95% bootstrap intervals over queries in brackets "
+        f"({metrics.BOOTSTRAP_RESAMPLES} resamples, seeded per query set, so that the "
+        "intervals of planners on the same queries are paired). Search % counts the cells "
+        "expanded by graph searches (A*, its variants, WPN's A* calls) and is n/a for "
+        "planners that run none; touched % counts every cell a planner stepped on or "
+        "expanded (WPN: its A* calls and every bag member's rollouts; VIN: the whole map).",
+        "",
+        "## Ours beside the paper (generalized, 64x64)", "",
+        "Cells: ours [95% interval] (the paper's, where DESIGN.md quotes them from the "
+        "paper's main table). The paper's times are Python, one map at a time, with the "
+        "models reloaded per query; ours are batched on CPU, compilation excluded (one "
+        "query alone: the latency table below).", "",
+        benchmark.paper_comparison(report.main.rows, report.main.missing),
+        "## The classic front: search against path excess", "",
+        "A*, weighted A* (w = 1.25, 1.5, 2, 3, 5, 10) and greedy best-first search (GBFS) "
+        "trace how much search buys how much path excess; WPN is drawn over its loop "
+        "settings (`eval.front_wpn_loops`: rollout steps max_it and a waypoint every so "
+        "many steps), WPN-view and WPN-map at theirs. A planner is beyond the front when "
+        "the 95% interval of its search minus the front's at its path excess lies below 0, "
+        "dominated when it lies above, on the front otherwise.", "",
+        *[f"![The search / path-excess front, {suite}]({p.relative_to(where)})"
+          for p in figures], "",
+        summary(placed), "",
+        front_table(rows_by_set),
+        "## Paired differences", "",
+        "Planner minus reference on the same queries, paired bootstrap: search points / "
+        "path-excess points, 95% intervals. An interval that holds 0 says the data do not "
+        "tell the two apart.", "",
+        paired_table(report.main.outcomes), "",
+        f"## The 64x64 rows on {len(report.replicates)} more test seeds ({seeds})", "",
+        f"Mean ± sd over those seeds' {_replicate_queries(report)} maps each; in "
+        f"parentheses the main table's seed ({benchmark.split_seed(config)}).", "",
+        replicate_table({s: e.rows for s, e in report.replicates.items()},
+                        report.main.rows), "",
+        "## One query alone (latency)", "",
+        "Each planner called on one 64x64 query at a time (batch of 1), warm (a first call "
+        "compiled it), on the first queries of the test set; beside it, the amortized time "
+        "per query of the batched run above. The paper's times are latencies.", "",
+        latency_table(report.latencies, report.main.rows), "",
+        benchmark.paper_tables(report.main.rows, report.main.missing),
+        "# All rows", "", benchmark.markdown_tables(report.main.rows)]
+    return "\n".join(parts)
