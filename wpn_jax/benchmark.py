@@ -40,8 +40,6 @@ SPLITS = ("dev", "test")
 # Suites whose sets are also summarised together: a row per planner and group of sets,
 # its ``maps`` "<group> (all)".
 POOLED_SUITES = ("large",)
-# The large suite's groups: the paper's 30 Moving AI city maps, and the mixed maps.
-LARGE_GROUPS = ("city", "mixed")
 
 
 def pooled_name(group: str) -> str:
