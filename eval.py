@@ -18,7 +18,8 @@ weights are missing is left out and shown "not trained".
 Every query set is cut into shards (wpn_jax.distributed), computed in this process, on a
 LocalCluster (--workers N) or on a running Dask scheduler (--scheduler ADDR); the rows
 are the same either way, timings aside. Finished shards are kept in OUT/shards/; after an
-interruption, the same command with --resume computes only the missing ones.
+interruption (Ctrl-C, SIGTERM, a kill), the same command with --resume computes only the
+missing ones. One run at a time per OUT (OUT/.lock: a second is refused, naming the first).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import sys
 import time
 from pathlib import Path
 
-from wpn_jax import benchmark, checkpoint, distributed, partial, planners
+from wpn_jax import benchmark, checkpoint, distributed, interrupts, locks, partial, planners
 from wpn_jax.atomic import write_text_atomic
 from wpn_jax.config import load_config, split_config_overrides
 from wpn_jax.errors import WpnError
@@ -135,6 +136,7 @@ def check_planner_names(names) -> None:
             planners.get_planner(name)
 
 
+@locks.command  # SIGTERM stops it like Ctrl-C; OUT's lock is released at the end
 def main(argv: list[str]) -> int:
     args, overrides = parse_args(argv)
     try:
@@ -146,6 +148,8 @@ def main(argv: list[str]) -> int:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
         if args.threads_per_worker != 1 and args.workers is None:
             raise ValueError("--threads-per-worker is for the processes of --workers N")
+        out = args.out or Path("results") / (config.name + ("-quick" if args.quick else ""))
+        locks.hold(out, "eval.py")  # before any work: a second run is refused at once
         suites = args.suite or list(benchmark.SUITES)
         run = distributed.RunSpec.make(config, names, suites, quick=args.quick,
                                        weights=weights, shard_size=args.shard_size)
@@ -163,7 +167,6 @@ def main(argv: list[str]) -> int:
     for gap in missing:
         print(f"eval.py: {gap['planner']} not trained, left out of {gap['suite']} "
               f"{gap['maps']}: {gap['reason']}", file=sys.stderr)
-    out = args.out or Path("results") / (config.name + ("-quick" if args.quick else ""))
     began_on = f"{time.strftime('%Y-%m-%d %H:%M %Z')} on {machine()}"
     began = time.perf_counter()
     try:
@@ -181,6 +184,11 @@ def main(argv: list[str]) -> int:
     except WpnError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as stop:
+        print(f"eval.py: {interrupts.describe(stop)}: stopped; the finished shards are kept "
+              f"in {out / 'shards'}: the same command with --resume computes only the "
+              "missing ones", file=sys.stderr)
+        return interrupts.exit_status(stop)
     seconds = time.perf_counter() - began
     threads = f" of {args.threads_per_worker} threads" if args.threads_per_worker > 1 else ""
     where = (f"{args.workers} LocalCluster workers{threads}" if args.workers else

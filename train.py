@@ -7,6 +7,8 @@
 The dataset is made when absent (``datasets/<config>`` or ``--data DIR``). The default
 workdir is ``runs/<config>``; rerunning the same command resumes from the last checkpoint
 (Ctrl-C saves one first). Logs: ``DIR/metrics.jsonl``, ``DIR/tb/``, ``DIR/curves_*.png``.
+SIGTERM (a cluster preempting the job) saves like Ctrl-C. One run at a time per workdir:
+a second is refused, naming the first (``DIR/.lock``, :mod:`wpn_jax.locks`).
 ``--export DEST`` writes the finished models' weights (no optimizer state) to DEST, as
 shipped in ``weights/`` for eval.py. ``--recompute-batch-stats`` trains nothing: it
 measures the kernels' BatchNorm statistics over training batches instead of the running
@@ -19,11 +21,15 @@ import argparse
 import sys
 from pathlib import Path
 
+from wpn_jax import interrupts, locks
+
 MODELS = ("cae", "view", "map")
 
 
+@locks.command
 def main(argv: list[str] | None = None) -> int:
     from wpn_jax import checkpoint, data, mpnet_training, training, vin_training
+    from wpn_jax.atomic import WriteError
     from wpn_jax.checkpoint import CheckpointError
     from wpn_jax.config import ConfigError, load_config, split_config_overrides
 
@@ -61,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_config(args.config, overrides)
         workdir = args.workdir or Path("runs") / config.name
+        if not args.recompute_batch_stats:
+            locks.hold(workdir, "train.py")
         # configs/vin*.py and mpnet*.py: one model, its own loop (MPNet reads another
         # config's dataset, mpnet.dataset).
         single = (vin_training if vin_training.is_vin_config(config) else mpnet_training
@@ -93,12 +101,20 @@ def main(argv: list[str] | None = None) -> int:
         if args.export:
             checkpoint.export_weights(workdir, args.export, models)
             print(f"python train.py: weights exported to {args.export}")
-    except (ConfigError, data.DatasetError, CheckpointError) as err:
+    except (ConfigError, data.DatasetError, CheckpointError, locks.LockError) as err:
         print(f"{prog} {err}", file=sys.stderr)
         return 2
+    except WriteError as err:
+        print(f"{prog} {err}; make room and rerun the same command to resume",
+              file=sys.stderr)
+        return 1
     except training.Interrupted as stop:
         print(f"python train.py: {stop}; rerun the same command to resume", file=sys.stderr)
-        return 130
+        return stop.exit_status
+    except KeyboardInterrupt as stop:  # outside the epoch loops: making the dataset, ...
+        print(f"python train.py: {interrupts.describe(stop)}: stopped; rerun the same "
+              "command to resume", file=sys.stderr)
+        return interrupts.exit_status(stop)
     print(f"python train.py: done; {workdir}/metrics.jsonl, checkpoints in "
           f"{workdir}/checkpoints")
     return 0

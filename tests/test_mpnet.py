@@ -14,7 +14,7 @@ from conftest import train_script
 from flax import nnx
 from test_vin import random_maps
 
-from wpn_jax import astar, data, planners
+from wpn_jax import astar, checksums, data, planners
 from wpn_jax.checkpoint import CheckpointError
 from wpn_jax.config import load_config
 from wpn_jax.models import create
@@ -153,6 +153,9 @@ def test_mismatched_weights_are_clear_errors(smoke_weights, tmp_path):
     config = json.loads((bad / "config.json").read_text())
     config["mpnet"]["hidden"] = [24]
     (bad / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match="config.json: altered"):
+        load_mpnet(bad)
+    checksums.write_manifest(bad)  # vouched for: the shape check behind the checksum
     with pytest.raises(CheckpointError, match="weights of another config"):
         load_mpnet(bad)
     # A run pointed at another CAE than the one it was trained with.

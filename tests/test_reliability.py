@@ -1,19 +1,41 @@
 """Planner inputs from anywhere: a legal answer or a PlanningInputError, nothing else;
-and the same bits on one Dask worker as in one process."""
+the same bits on one Dask worker as in one process; damaged shipped weights refused; two
+eval.py on one --out, and SIGTERM to eval.py."""
 
+import json
 import re
+import shutil
+import socket
 import traceback
+from pathlib import Path
 
+import faults
 import hypothesis.extra.numpy as hnp
+import jax
 import numpy as np
 import pytest
+from flax import nnx
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from wpn_jax import astar, checkpoint, data, distributed, features, planners, rollout, wpn
+from wpn_jax import (
+    astar,
+    checkpoint,
+    checksums,
+    data,
+    distributed,
+    features,
+    locks,
+    planners,
+    rollout,
+    wpn,
+)
+from wpn_jax.checkpoint import CheckpointError
 from wpn_jax.config import load_config
 from wpn_jax.errors import PlanningInputError
 from wpn_jax.maps import KINDS
+from wpn_jax.mpnet_training import load_mpnet
+from wpn_jax.vin_training import load_vin
 
 cells = st.tuples(st.integers(-3, 14), st.integers(-3, 14))
 grids = hnp.arrays(bool, hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=12))
@@ -171,3 +193,104 @@ def test_one_dask_worker_gives_the_local_maps_datasets_and_rows_bit_for_bit():
         for key, value in arrays.items():
             np.testing.assert_array_equal(remote_arrays[key], value, err_msg=key)
             assert remote_arrays[key].dtype == value.dtype
+
+
+# --- damaged shipped weights ----------------------------------------------------------
+
+def test_every_shipped_weight_set_matches_its_checksums():
+    sets = sorted(p for p in checkpoint.WEIGHTS_DIR.iterdir() if p.is_dir())
+    assert len(sets) >= 9
+    for directory in sets:
+        assert checksums.problems(directory) == [], directory
+        assert "config.json" in (directory / checksums.MANIFEST).read_text()
+
+
+def _largest_weight_file(directory: Path) -> Path:
+    return max((directory / name for name in checksums.weight_files(directory)
+                if name != "config.json"), key=lambda p: p.stat().st_size)
+
+
+def _truncate(path):
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _flip_a_byte(path):
+    blob = bytearray(path.read_bytes())
+    blob[len(blob) // 2] ^= 0x01  # one bit: the size stays
+    path.write_bytes(bytes(blob))
+
+
+DAMAGE = {  # what is done -> the file the error must name
+    "truncated": lambda d: (_truncate(f := _largest_weight_file(d)), f)[1],
+    "one bit flipped": lambda d: (_flip_a_byte(f := _largest_weight_file(d)), f)[1],
+    "config edited": lambda d: (_flip_a_byte(d / "config.json"), d / "config.json")[1],
+    "file removed": lambda d: ((f := _largest_weight_file(d)).unlink(), f)[1],
+    "stray file": lambda d: ((f := _largest_weight_file(d).with_name("stray")).write_text("x"),
+                             f)[1],
+    "no manifest": lambda d: ((f := d / checksums.MANIFEST).unlink(), f)[1],
+}
+
+
+@pytest.mark.parametrize("damage", DAMAGE)
+@pytest.mark.parametrize("name, load", [("house64", checkpoint.load_kernels),
+                                        ("vin8", load_vin), ("mpnet64", load_mpnet)])
+def test_damaged_shipped_weights_are_a_checkpoint_error_naming_the_file(tmp_path, name, load,
+                                                                        damage):
+    copy = tmp_path / name
+    shutil.copytree(checkpoint.WEIGHTS_DIR / name, copy)
+    damaged = DAMAGE[damage](copy)
+    with pytest.raises(CheckpointError, match=re.escape(str(damaged))):
+        load(copy)
+
+
+def test_without_the_checksums_flipped_bits_would_load_as_another_kernel(tmp_path):
+    """Why the manifest: orbax reads a view kernel with 3 bits flipped in its data file
+    without a word, as weights that are not the shipped ones."""
+    copy = tmp_path / "house64"
+    shutil.copytree(checkpoint.WEIGHTS_DIR / "house64", copy)
+    target = _largest_weight_file(copy / "view")
+    blob = bytearray(target.read_bytes())
+    for at in (0.3, 0.5, 0.9):
+        blob[int(len(blob) * at)] ^= 0x01
+    target.write_bytes(bytes(blob))
+    with pytest.raises(CheckpointError, match=re.escape(str(target))):
+        checkpoint.load_kernels(copy, ["view"])
+    checksums.write_manifest(copy)  # vouch for the damage: only orbax's checks are left
+    damaged = checkpoint.load_kernels(copy, ["view"])[0]["view"]
+    shipped = checkpoint.load_kernels(checkpoint.WEIGHTS_DIR / "house64", ["view"])[0]["view"]
+    assert any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(
+        jax.tree.leaves(nnx.state(damaged)), jax.tree.leaves(nnx.state(shipped)), strict=True))
+
+
+# --- two eval.py on one --out; SIGTERM ---------------------------------------------------
+
+def test_two_evals_on_one_out_then_sigterm_mid_suite(tmp_path, capsys):
+    """Two eval.py on one --out started together: one is refused, naming the other; that
+    one, SIGTERMed in its fifth shard, exits 143 saying how to resume, its four finished
+    shards kept; --resume computes only the rest, and every row is there once."""
+    from test_eval import _main
+
+    out = tmp_path / "out"
+    small = "eval.quick_sizes=(8,)"  # one set of 10 queries, one compile
+    args = ["--config", "smoke", f"--config.{small}", "--quick", "--suite", "generalized",
+            "--planner", "A*", "--shard-size", "1", "--out", out]
+    marker = tmp_path / "paused"
+    runs = [faults.start(tmp_path, "call:wpn_jax.distributed:compute_shard:5:pause",
+                         "eval.py", args, marker, tmp_path / f"eval{i}.err") for i in range(2)]
+    owner = faults.paused(runs, marker)
+    refused = next(p for p in runs if p is not owner)
+    assert refused.wait(timeout=120) == 2
+    assert (f"{out} is in use by eval.py (pid {owner.pid} on host {socket.gethostname()}, "
+            "since ") in faults.stderr(refused), faults.stderr(refused)
+    status, err = faults.terminate_paused(owner, marker)
+    assert status == 143, err
+    assert f"SIGTERM: stopped; the finished shards are kept in {out / 'shards'}" in err
+    assert "the same command with --resume" in err and "Traceback" not in err
+    assert len(list((out / "shards").glob("*_*.json"))) == 4
+    assert not (out / locks.LOCK_FILE).exists() and not list(out.rglob("*.tmp"))
+
+    assert _main(*map(str, args), "--resume") == 0
+    n = load_config("smoke").eval.quick_maps_per_size  # shards of 1 query
+    assert f"{n - 4} shards computed, 4 reused" in capsys.readouterr().out
+    rows = json.loads((out / "results.json").read_text())
+    assert [(r["maps"], r["planner"], r["queries"]) for r in rows] == [("8x8", "A*", n)]

@@ -8,18 +8,16 @@ complete, so a half-written checkpoint is never listed or loaded). Each checkpoi
 
 Shipped weights (``weights/<config>/``, made by :func:`export_weights`) keep what
 evaluation needs: ``config.json``, one orbax directory per model with its parameters and
-BatchNorm statistics only (a third of a training checkpoint: no Adam moments), and the
-run's ``metrics.jsonl`` and training-curve PNGs. :func:`load_kernels` reads either kind.
+BatchNorm statistics only (a third of a training checkpoint: no Adam moments), the run's
+``metrics.jsonl`` and training-curve PNGs, and ``SHA256SUMS`` of the weight files,
+verified at every load (:mod:`wpn_jax.checksums`). :func:`load_kernels` reads either kind.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import shutil
-import signal
 import tempfile
-import threading
 from pathlib import Path
 
 import jax
@@ -27,7 +25,8 @@ import ml_collections
 import orbax.checkpoint as ocp
 from flax import nnx
 
-from wpn_jax.atomic import write_text_atomic
+from wpn_jax import checksums, interrupts
+from wpn_jax.atomic import WriteError, fsync_directory, fsync_tree, write_text_atomic
 from wpn_jax.errors import WpnError
 
 CONFIG_FILE = "config.json"
@@ -108,24 +107,6 @@ def load_config(workdir: Path) -> ml_collections.ConfigDict:
         raise CheckpointError(f"{path}: cannot read the run's config ({err})") from None
 
 
-@contextlib.contextmanager
-def deferred_interrupts():
-    """Hold Ctrl-C (SIGINT) back until the block ends, then raise KeyboardInterrupt: a
-    KeyboardInterrupt inside an orbax save left a training run hung, its step directory
-    half-written. Other threads cannot set handlers and get the block as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    received = []
-    previous = signal.signal(signal.SIGINT, lambda *_: received.append(True))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if received:
-        raise KeyboardInterrupt
-
-
 class ModelCheckpoints:
     """The checkpoints of one model in ``workdir/checkpoints/<name>`` (last two kept)."""
 
@@ -163,13 +144,22 @@ class ModelCheckpoints:
         return bool((ModelCheckpoints.read_meta(workdir, name) or {}).get("done"))
 
     def save(self, step: int, state, meta: dict) -> None:
-        """Save and wait; Ctrl-C during the save takes effect after it."""
-        with deferred_interrupts():
+        """Save and wait; Ctrl-C or SIGTERM during the save takes effect after it. A save
+        that fails (a full disk) leaves the earlier steps as they were, removes its
+        half-written step and raises WriteError naming it."""
+        with interrupts.deferred():
             if step in self.manager.all_steps():
                 self.manager.delete(step)  # e.g. an epoch end right after a periodic save
-            self.manager.save(step, args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)), force=True)
-            self.manager.wait_until_finished()
+            try:
+                self.manager.save(step, args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)),
+                    force=True)
+                self.manager.wait_until_finished()
+            except (OSError, ValueError) as err:  # tensorstore: ValueError RESOURCE_EXHAUSTED
+                for partial in self.directory.glob(f"{step}.orbax-checkpoint-tmp*"):
+                    shutil.rmtree(partial, ignore_errors=True)  # gives the space back
+                raise WriteError(self.directory / str(step), err,
+                                 f"checkpoint step {step}") from err
 
     def restore(self, like, step: int | None = None):
         """(state, meta) of ``step`` (default: the latest), shaped like ``like``."""
@@ -247,6 +237,15 @@ def _restore_exported_model(directory: Path, config, name: str):
     return nnx.merge(graphdef, state["params"], state["batch_stats"])
 
 
+def verify_weights(path) -> None:
+    """Raise CheckpointError naming each damaged file of exported weights ``path``
+    (against its SHA256SUMS, :mod:`wpn_jax.checksums`): a truncated or altered file must
+    never load as a planner that is silently wrong."""
+    found = checksums.problems(path)
+    if found:
+        raise CheckpointError(f"{path}: damaged weights: {'; '.join(found)}")
+
+
 def is_run_dir(path) -> bool:
     """A training workdir (else, exported weights)."""
     return (Path(path) / "checkpoints").is_dir()
@@ -260,6 +259,8 @@ def load_kernels(path, models=MODELS):
     if not (path / CONFIG_FILE).exists():
         raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a training run or exported "
                               "weights (python train.py --config NAME trains one)")
+    if not is_run_dir(path):
+        verify_weights(path)
     config = load_config(path)
     out = {}
     for name in models:
@@ -283,6 +284,8 @@ def single_model_config(path, kind: str, belongs, make_them: str) -> tuple[Path,
     if not (path / CONFIG_FILE).exists():
         raise CheckpointError(f"{path}: no {CONFIG_FILE}; not a training run or exported "
                               f"weights of {kind} ({make_them} makes them)")
+    if not is_run_dir(path):
+        verify_weights(path)
     config = load_config(path)
     if not belongs(config):
         raise CheckpointError(f"{path}: config {config.get('name')!r} is not one of the "
@@ -313,26 +316,44 @@ def export_weights(workdir, dest, models=MODELS) -> Path:
 
 def write_export(workdir, dest, trees: dict, records) -> Path:
     """Exported weights: each of ``trees`` (name -> pytree of arrays) saved as
-    ``dest/<name>``, beside run ``workdir``'s config and those of its ``records`` that
-    exist. ``dest`` appears whole or not at all: it is written beside and renamed."""
+    ``dest/<name>``, beside run ``workdir``'s config, those of its ``records`` that exist
+    and the SHA256SUMS of the weight files. ``dest`` appears whole or not at all: it is
+    written beside, fsynced and renamed; an earlier ``dest`` is replaced only then. A
+    failed write (a full disk) raises WriteError and leaves an earlier ``dest`` intact."""
     workdir, dest = Path(workdir), Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
+    old = tmp.with_name(tmp.name + "-old")
     try:
-        checkpointer = ocp.StandardCheckpointer()
-        for name, tree in trees.items():
-            checkpointer.save((tmp / name).resolve(), tree)
-        checkpointer.wait_until_finished()
-        shutil.copy(workdir / CONFIG_FILE, tmp / CONFIG_FILE)
-        for record in records:
-            if (workdir / record).exists():
-                shutil.copy(workdir / record, tmp / record)
-        if dest.exists():
-            shutil.rmtree(dest)
-        tmp.rename(dest)
+        try:
+            checkpointer = ocp.StandardCheckpointer()
+            for name, tree in trees.items():
+                checkpointer.save((tmp / name).resolve(), tree)
+            checkpointer.wait_until_finished()
+            shutil.copy(workdir / CONFIG_FILE, tmp / CONFIG_FILE)
+            for record in records:
+                if (workdir / record).exists():
+                    shutil.copy(workdir / record, tmp / record)
+            checksums.write_manifest(tmp)
+            fsync_tree(tmp)
+        except (OSError, ValueError) as err:  # tensorstore: ValueError RESOURCE_EXHAUSTED
+            if isinstance(err, WpnError):
+                raise
+            raise WriteError(dest, err, "the exported weights") from err
+        replaced = dest.exists()
+        if replaced:
+            dest.rename(old)  # kept until the new weights are in place
+        try:
+            tmp.rename(dest)
+        except OSError as err:
+            if replaced:
+                old.rename(dest)
+            raise WriteError(dest, err, "the exported weights") from err
+        fsync_directory(dest.parent)
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        for leftover in (tmp, old):
+            if leftover.exists():
+                shutil.rmtree(leftover)
     return dest
 
 
@@ -348,6 +369,7 @@ def import_weights(source, workdir, config, models=MODELS) -> list[str]:
     from wpn_jax import training
 
     source, workdir = Path(source), Path(workdir)
+    verify_weights(source)
     saved = load_config(source)
     present = [name for name in models if (source / name).is_dir()]
     diff = config_differences(saved.to_dict(), config.to_dict())

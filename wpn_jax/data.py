@@ -39,6 +39,7 @@ from tqdm import tqdm
 import wpn_jax
 from wpn_jax import astar, features
 from wpn_jax.actions import DELTAS
+from wpn_jax.atomic import TEMP_GLOB
 from wpn_jax.dataset import (
     FORMAT,
     FORMAT_VERSION,
@@ -297,8 +298,9 @@ def _new_manifest(cfg: dict, name: str, num_shards: int) -> dict:
 
 def _clear(directory: Path, keep: set[str] = frozenset()) -> None:
     """Delete this format's files (manifest when keep is empty, shards, temps) not in keep."""
-    doomed = [*directory.glob("shard-*.npz"), *directory.glob("shard-*.npz.tmp"),
-              directory / (MANIFEST + ".tmp")]
+    # Temporary files: the writers' own (atomic.TEMP_GLOB) and earlier versions' fixed names.
+    doomed = [*directory.glob("shard-*.npz"), *directory.glob(TEMP_GLOB),
+              *directory.glob("shard-*.npz.tmp"), directory / (MANIFEST + ".tmp")]
     if not keep:
         doomed.append(directory / MANIFEST)
     for path in doomed:

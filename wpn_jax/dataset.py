@@ -57,7 +57,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from wpn_jax.atomic import write_text_atomic
+from wpn_jax.atomic import atomic_write, write_text_atomic
 from wpn_jax.errors import WpnError
 from wpn_jax.features import NUM_FEATURES
 from wpn_jax.maps.generators import KINDS
@@ -112,16 +112,15 @@ class Batch(NamedTuple):
 
 
 def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> tuple[int, str]:
-    """Write ``arrays`` as an .npz at ``path`` (via a temp file); returns (bytes, sha256)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+    """Write ``arrays`` as an .npz at ``path`` (via a temp file of its own, fsynced;
+    WriteError if the disk is full); returns (bytes, sha256)."""
+    with atomic_write(path) as out, zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as zf:
         for name in SHARD_ARRAYS:
             info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
             with zf.open(info, "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]),
                                           allow_pickle=False)
-    data = tmp.read_bytes()
-    os.replace(tmp, path)
+    data = path.read_bytes()
     return len(data), hashlib.sha256(data).hexdigest()
 
 

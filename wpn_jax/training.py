@@ -14,6 +14,7 @@ batch): sequence cross-entropy over masked steps / the number of real steps.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import time
 from collections.abc import Callable, Iterable
@@ -26,8 +27,8 @@ import optax
 from flax import nnx
 from tqdm import tqdm
 
-from wpn_jax import dagger, planners
-from wpn_jax.atomic import write_text_atomic
+from wpn_jax import dagger, interrupts, planners
+from wpn_jax.atomic import append_line, write_bytes_atomic, write_text_atomic
 from wpn_jax.checkpoint import ModelCheckpoints
 from wpn_jax.features import NUM_FEATURES
 from wpn_jax.models import create
@@ -253,7 +254,13 @@ def compute_latents(cae: CAE, grids: np.ndarray) -> np.ndarray:
 
 
 class Interrupted(Exception):
-    """Training stopped (Ctrl-C or ``train.stop_after_steps``) after saving a checkpoint."""
+    """Training stopped (Ctrl-C, SIGTERM or ``train.stop_after_steps``) after saving a
+    checkpoint; ``exit_status`` is the command line's (130 for Ctrl-C and the step limit,
+    143 for SIGTERM)."""
+
+    def __init__(self, message: str, stop: BaseException):
+        super().__init__(f"{interrupts.describe(stop)}: {message}")
+        self.exit_status = interrupts.exit_status(stop)
 
 
 def epoch_means(sums) -> tuple[float, float]:
@@ -275,8 +282,9 @@ def run_epochs(config, phase: str, ckpt: ModelCheckpoints, logger, state, progre
     ``end_epoch(state, train_sums, epoch, step) -> record``, the validation figures of the
     epoch just finished (``epoch`` counted from 1; its sums already reset in ``state``).
     A checkpoint (``meta`` added to its metadata) every ``train.checkpoint_every_steps``,
-    at every epoch end and on Ctrl-C or ``train.stop_after_steps``, which then raise
-    :class:`Interrupted`. Returns the final state."""
+    at every epoch end and on Ctrl-C, SIGTERM (where the command line turns it into
+    :class:`~wpn_jax.interrupts.Terminated`) or ``train.stop_after_steps``, which then
+    raise :class:`Interrupted`. Returns the final state."""
     t = config.train
     epoch, batch_done, step = progress
     logger.forget(phase, after_epoch=epoch)  # lines logged past the checkpoint
@@ -308,7 +316,7 @@ def run_epochs(config, phase: str, ckpt: ModelCheckpoints, logger, state, progre
                 if t.checkpoint_every_steps and step % t.checkpoint_every_steps == 0:
                     save()
                 if t.stop_after_steps and step - started >= t.stop_after_steps:
-                    raise KeyboardInterrupt
+                    raise KeyboardInterrupt("train.stop_after_steps")
             bar.close()
             train_sums = np.asarray(state["sums"], np.float64)
             state = {**state, "sums": jnp.zeros_like(state["sums"])}
@@ -317,10 +325,11 @@ def run_epochs(config, phase: str, ckpt: ModelCheckpoints, logger, state, progre
             logger.log({"model": phase, "epoch": epoch, "step": step, **record,
                         "time_s": round(time.perf_counter() - began, 3)})
             save(finished=epoch >= epochs)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         save()
         raise Interrupted(f"{phase}: stopped at epoch {epoch + 1}, batch {batch_done} "
-                          f"(step {step}); checkpoint saved in {ckpt.directory}") from None
+                          f"(step {step}); checkpoint saved in {ckpt.directory}",
+                          stop) from None
     return state
 
 
@@ -435,8 +444,7 @@ class Logger:
             write_text_atomic(self.path, "".join(json.dumps(r) + "\n" for r in keep))
 
     def log(self, record: dict) -> None:
-        with self.path.open("a") as f:
-            f.write(json.dumps(record) + "\n")
+        append_line(self.path, json.dumps(record))  # fsynced; a failed write leaves no part
         if self._writer is None:
             from tensorboardX import SummaryWriter
 
@@ -481,8 +489,10 @@ class Logger:
                 ax.axvline(i + 0.5, color="gray", linestyle=":", linewidth=1)
             ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(self.workdir / f"curves_{name}.png", dpi=80)
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=80)
         plt.close(fig)
+        write_bytes_atomic(self.workdir / f"curves_{name}.png", png.getvalue())
 
     def close(self) -> None:
         if self._writer is not None:
@@ -701,10 +711,10 @@ def _recovery(config, dataset, fns, state, grids, queries, phase, cae) -> dagger
                 to_model(fns, state), grids[map_index], starts, goals, map_index,
                 steps=dataset.max_steps, cae=cae, ray_cap=dataset.config["ray_cap"],
                 dist_cap=dataset.config["dist_cap"], progress=bar)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         # Nothing to save: the data are remade from the saved phases on the rerun.
         raise Interrupted(f"{phase}: stopped during its recovery rollouts; every finished "
-                          "phase is saved") from None
+                          "phase is saved", stop) from None
 
 
 def run(config, workdir, dataset, models=("cae", "view", "map")) -> dict:
