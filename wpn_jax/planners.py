@@ -78,11 +78,10 @@ def _search_planner(grids, starts, goals, **options) -> PlannerOutput:
     seconds = time.perf_counter() - began
     # A search either reaches the goal or never leaves the start.
     final_cell = np.where(result.success[:, None], goals, starts)
-    # One search a query: its expansions are its distinct expanded cells (A* never
-    # reopens a cell), and the cells it touched are those (the path's included).
+    # The cells a search touched are those it expanded (its path's included).
     return PlannerOutput(success=result.success, length=result.length, final_cell=final_cell,
                          expanded=result.expanded, generated=result.generated,
-                         touched=result.expanded, expansions=result.expanded,
+                         touched=result.expanded, expansions=result.expansions,
                          kernel_reached=None, seconds=seconds)
 
 

@@ -431,7 +431,7 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
                                                              advance),
             expanded=s.expanded | (res.expanded_mask & go_on[:, None, None]),
             generated=s.generated | (res.generated_mask & go_on[:, None, None]),
-            expansions=s.expansions + jnp.where(go_on, res.expanded, 0))
+            expansions=s.expansions + jnp.where(go_on, res.expansions, 0))
 
     def body(s: _LoopState):
         proposed, rolled = _propose(groups, latents, maps, s.cur, goals, known, s.active,
@@ -600,7 +600,7 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *, max_it
         path_len=path_len, waypoints=waypoints, num_waypoints=state.count.astype(np.int32),
         last_waypoint=state.cur.astype(np.int32), kernel_reached=state.kernel_reached,
         expanded=emask.sum(axis=(1, 2)), generated=gmask.sum(axis=(1, 2)),
-        expansions=state.expansions.astype(np.int64) + final.expanded,
+        expansions=state.expansions.astype(np.int64) + final.expansions,
         touched=tmask.sum(axis=(1, 2)),
         expanded_mask=emask if return_masks else None,
         generated_mask=gmask if return_masks else None,
