@@ -437,7 +437,14 @@ def test_planners(kernels):
     # Straight down the diagonal: 8 distinct cells. Stuck at the wall: (2, 4), 4 cells.
     assert bag.success.tolist() == [True, False]
     assert bag.length[0] == pytest.approx(7 * SQRT2) and math.isinf(bag.length[1])
-    assert bag.expanded.tolist() == [8, 4] and bag.generated.tolist() == [8, 4]
+    # Bagging runs no graph search: it touched the cells of its members' traces only.
+    assert bag.expanded is None and bag.generated is None and bag.expansions is None
+    assert bag.touched.tolist() == [8, 4]
+    # WPN's touched cells hold its A* calls' expanded ones and its kernel's trace; the
+    # kernel walks the first query's diagonal to the goal and is stopped by the wall on the
+    # second.
+    assert (out.touched >= out.expanded).all() and (out.expansions >= out.expanded).all()
+    assert out.kernel_reached.tolist() == [True, False]
     assert bag.final_cell.tolist() == [[7, 7], [2, 4]]
 
 
