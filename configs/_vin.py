@@ -1,7 +1,7 @@
 """The VIN experiment configs (vin8, vin16, vin28, vin64, vin_smoke): one builder."""
 
 import ml_collections
-from _common import experiment_config
+from wpn_jax.configs._common import experiment_config
 
 
 def vin_train_config(**overrides) -> ml_collections.ConfigDict:

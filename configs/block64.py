@@ -18,7 +18,7 @@ Evaluate (the classic planners; add --planner view for the shipped kernel):
 """
 
 import ml_collections
-from _common import experiment_config
+from wpn_jax.configs._common import experiment_config
 
 
 def get_config() -> ml_collections.ConfigDict:

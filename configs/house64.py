@@ -25,7 +25,7 @@ suite's 1,500 64x64 maps): A* success 95.93% (unreachable pairs kept); single-sh
 """
 
 import ml_collections
-from _common import CLASSIC_PLANNERS, KERNEL_PLANNERS, experiment_config
+from wpn_jax.configs._common import CLASSIC_PLANNERS, KERNEL_PLANNERS, experiment_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -37,7 +37,7 @@ never beat the kept epoch (0.45 at best against 0.49).
 """
 
 import ml_collections
-from _common import CLASSIC_PLANNERS, KERNEL_PLANNERS, experiment_config
+from wpn_jax.configs._common import CLASSIC_PLANNERS, KERNEL_PLANNERS, experiment_config
 
 KINDS = ("uniform", "block", "house")
 

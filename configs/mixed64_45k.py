@@ -10,7 +10,7 @@ Evaluate (classic planners until the learned kernels land):
 """
 
 import ml_collections
-from _common import experiment_config
+from wpn_jax.configs._common import experiment_config
 
 KINDS = ("uniform", "block", "house")
 

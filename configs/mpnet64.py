@@ -23,7 +23,7 @@ success as % of A*'s (the paper's in brackets): 8x8 61.3% (45%), 16x16 45.5% (34
 """
 
 import ml_collections
-from _common import experiment_config
+from wpn_jax.configs._common import experiment_config
 
 
 def mpnet_train_config(**overrides) -> ml_collections.ConfigDict:

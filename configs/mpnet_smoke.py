@@ -5,7 +5,7 @@ end to end.
 """
 
 import ml_collections
-from mpnet64 import mpnet_config, mpnet_train_config
+from wpn_jax.configs.mpnet64 import mpnet_config, mpnet_train_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -5,7 +5,7 @@
 """
 
 import ml_collections
-from _common import experiment_config, train_config
+from wpn_jax.configs._common import experiment_config, train_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -26,7 +26,7 @@ scratch at 16x16 is slow.
 """
 
 import ml_collections
-from _vin import vin_config
+from wpn_jax.configs._vin import vin_config
 
 
 def get_config() -> ml_collections.ConfigDict:

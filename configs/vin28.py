@@ -26,7 +26,7 @@ solved 58.8% of A*'s on 1,000 of these maps.
 """
 
 import ml_collections
-from _vin import vin_config
+from wpn_jax.configs._vin import vin_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -22,7 +22,7 @@ unchanged with K = 48 solved 53.3% of A*'s on the same 1,500 maps, so this epoch
 """
 
 import ml_collections
-from _vin import vin_config
+from wpn_jax.configs._vin import vin_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -19,7 +19,7 @@ unseen 8x8 maps, unreachable pairs kept): A* 92.30%, VIN 91.13% = 98.74% of A*'s
 """
 
 import ml_collections
-from _vin import vin_config
+from wpn_jax.configs._vin import vin_config
 
 
 def get_config() -> ml_collections.ConfigDict:

@@ -4,7 +4,7 @@
 """
 
 import ml_collections
-from _vin import vin_config, vin_train_config
+from wpn_jax.configs._vin import vin_config, vin_train_config
 
 
 def get_config() -> ml_collections.ConfigDict:

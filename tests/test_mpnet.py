@@ -137,7 +137,8 @@ def test_smoke_config_trains_end_to_end_and_exports(smoke_weights):
     grids, starts, goals = random_maps(4, 12, 8, 0.2)
     out = planners.mpnet_planner(loaded=(net, cae, config))(grids, starts, goals)
     assert out.success.shape == (12,) and np.all(np.isfinite(out.length) == out.success)
-    assert np.array_equal(out.expanded, out.generated)
+    # MPNet runs no graph search; it touches the cells it collision-checked.
+    assert out.expanded is None and out.generated is None and np.all(out.touched >= 2)
     assert "MPNet" in planners.LEARNED and "MPNet" in planners.OWN_WEIGHTS
 
 

@@ -148,7 +148,9 @@ def test_hand_set_vin_planner_matches_astar():
     np.testing.assert_allclose(out.length[ref.success], ref.length[ref.success], atol=1e-6)
     assert np.all(np.isinf(out.length[~ref.success]))
     np.testing.assert_array_equal(out.final_cell[out.success], goals[out.success])
-    assert np.all(out.expanded >= 1) and out.seconds > 0
+    # VIN runs no graph search; its value iteration touches every cell of the map.
+    assert out.expanded is None and out.seconds > 0
+    assert np.all(out.touched == grids.shape[-2] * grids.shape[-1])
 
 
 def test_folded_and_fused_forward_equal_the_plain_one():

@@ -4,15 +4,18 @@ overrides of the form ``--config.a.b=value`` (big_vision / Flax-examples style).
 from __future__ import annotations
 
 import ast
+import importlib
+import importlib.resources
 import importlib.util
-import sys
 from pathlib import Path
 
 import ml_collections
 
 from wpn_jax.errors import WpnError
 
-CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIGS_PACKAGE = "wpn_jax.configs"
+# The configs folder (configs/ of the checkout, or the installed package's).
+CONFIGS_DIR = Path(importlib.resources.files(CONFIGS_PACKAGE))
 # The paper's waypoint loop for WPN's bag, as eval fields (configs/_common.py holds ours):
 # max_it 10, the rollout's end cell the only waypoint, the kernels' own greedy moves.
 PAPER_WPN_LOOP = {"wpn_max_it": 10, "wpn_waypoint_every": 10, "wpn_legal_moves_only": False}
@@ -28,28 +31,37 @@ def known_configs(configs_dir: Path = CONFIGS_DIR) -> list[str]:
                   if not p.stem.startswith("_") and "def get_config" in p.read_text())
 
 
-def shared_eval_config(configs_dir: Path = CONFIGS_DIR) -> ml_collections.ConfigDict:
+def shared_eval_config() -> ml_collections.ConfigDict:
     """The evaluation section every experiment config starts from (configs/_common.py)."""
-    spec = importlib.util.spec_from_file_location("wpn_jax_configs._common",
-                                                  configs_dir / "_common.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.eval_config()
+    from wpn_jax.configs._common import eval_config
+
+    return eval_config()
 
 
-def load_config(name: str, overrides: list[str] = (),
-                configs_dir: Path = CONFIGS_DIR) -> ml_collections.ConfigDict:
-    """The config ``name`` with ``overrides`` (``"a.b=value"`` strings) applied."""
-    path = configs_dir / f"{name}.py"
-    if name not in known_configs(configs_dir):
+def _config_module(name: str):
+    """The module of config ``name``: a config of configs/ by name, or a file's path."""
+    path = Path(name)
+    if path.suffix == ".py":
+        if not path.is_file():
+            raise ConfigError(f"no config file {name!r}; known configs: "
+                              f"{', '.join(known_configs())}")
+        spec = importlib.util.spec_from_file_location(f"{CONFIGS_PACKAGE}.{path.stem}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    if name not in known_configs():
         raise ConfigError(f"unknown config {name!r}; known configs: "
-                          f"{', '.join(known_configs(configs_dir))}")
-    # Configs import their shared parts (configs/_common.py) by plain module name.
-    if str(configs_dir) not in sys.path:
-        sys.path.insert(0, str(configs_dir))
-    spec = importlib.util.spec_from_file_location(f"wpn_jax_configs.{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+                          f"{', '.join(known_configs())} (or a config file's path)")
+    return importlib.import_module(f"{CONFIGS_PACKAGE}.{name}")
+
+
+def load_config(name: str, overrides: list[str] = ()) -> ml_collections.ConfigDict:
+    """The config ``name`` (a name of configs/, or the path of a config file such as
+    ``configs/house64.py``, as ``ml_collections.config_flags`` takes) with ``overrides``
+    (``"a.b=value"`` strings) applied."""
+    module = _config_module(str(name))
+    if not hasattr(module, "get_config"):
+        raise ConfigError(f"{name}: a config file defines get_config()")
     config = module.get_config()
     for item in overrides:
         apply_override(config, item)

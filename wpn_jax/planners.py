@@ -307,8 +307,10 @@ def vin_planner(model=None, *, weights: str | None = None,
         graphdef, state = nnx.split(vin)
         policy_maps.lower(graphdef, state, jax.ShapeDtypeStruct(grids.shape, bool),
                           jax.ShapeDtypeStruct((n, 2), np.int32)).compile()
-        return timed_rollout(lambda: vin_policy(vin, grids, starts, goals), grids, starts,
-                             goals, max_steps)
+        out = timed_rollout(lambda: vin_policy(vin, grids, starts, goals), grids, starts,
+                            goals, max_steps)
+        # Value iteration updates every cell of the map: that is what VIN touches.
+        return dataclasses.replace(out, touched=np.full(n, h * w, np.int64))
 
     return plan
 
