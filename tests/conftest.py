@@ -17,6 +17,17 @@ _COMPILE_CACHE = (os.environ.get("WPN_JAX_TESTS_COMPILE_CACHE")
 os.environ["WPN_JAX_TESTS_COMPILE_CACHE"] = _COMPILE_CACHE
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _COMPILE_CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
+# The suite's programs run on toy inputs, so compiling them is much of its time. LLVM at
+# optimisation level 1 (XLA's default is 3) compiles XLA's CPU programs faster and runs
+# them nearly as fast; level 0 compiles faster still but runs convolutions about 3x
+# slower (benchmarks/README.md, "The test suite"). Floats may differ from level 3's in
+# their last bits, as between machines: the oracle checks
+# have tolerances, and every process the suite starts inherits the flag, so the
+# bit-for-bit comparisons between processes compare like with like. An
+# XLA_FLAGS that sets a level itself is kept. benchmarks/ and users keep XLA's default.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
+                                                     "--xla_backend_optimization_level=1"]))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -92,18 +92,29 @@ def test_shard_rows_equal_whole_set_rows(local_rows):
     assert row["success_rate"] == 100.0 * out.success.mean()
 
 
-def test_every_planner_gives_the_same_rows_whatever_the_shard_size():
-    # Each learned planner compiles per batch size, and MPNet draws dropout masks: the
-    # rows must still not depend on how a set is cut (MPNet seeds each query itself).
+def _rows_by_shard_size(names):
     from wpn_jax.checkpoint import WEIGHTS_DIR
 
     config = load_config("mixed64", ["eval.quick_maps_per_size=10", "eval.sets=('8x8',)"])
-    names = tuple(config.eval.planners)
+    names = tuple(config.eval.planners) if names is None else names
     rows = {size: distributed.evaluate(distributed.RunSpec.make(
         config, names, ("generalized",), quick=True, shard_size=size,
         weights=WEIGHTS_DIR / "mixed64"), progress=False).rows for size in (4, 10)}
     assert {r["planner"] for r in rows[4]} == set(names)
     assert _without_times(rows[4]) == _without_times(rows[10])
+
+
+def test_each_kind_of_planner_gives_the_same_rows_whatever_the_shard_size():
+    # Each learned planner compiles per batch size, and MPNet draws dropout masks: the
+    # rows must still not depend on how a set is cut (MPNet seeds each query itself).
+    # One planner of each kind: a search, a single-shot kernel, the bag's waypoint loop,
+    # VIN and MPNet; the slow test below runs every planner of the config.
+    _rows_by_shard_size(("A*", "GBFS", "view", "WPN", "VIN", "MPNet"))
+
+
+@pytest.mark.slow
+def test_every_planner_gives_the_same_rows_whatever_the_shard_size():
+    _rows_by_shard_size(None)
 
 
 def test_two_workers_give_the_local_rows_bit_for_bit(client, local_rows):
