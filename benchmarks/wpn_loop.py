@@ -3,11 +3,13 @@
 chosen (and re-checked).
 
     python benchmarks/wpn_loop.py [--size 64] [--maps 1500] [--loops 80/6 10/10p ...]
+        [--bag-models view map]
 
 Maps: the generalized suite's ``--size`` set on the dev split (``benchmark.generalized_set``
 with the mixed64 config's eval section, whose split is dev), its first ``--maps`` maps.
 Planners, side by side on the same queries: the classic front (A*, WA*-1.25 ... WA*-10,
-GBFS) and WPN (the config's bag) with each ``--loops`` setting ``MAX_IT/EVERY``, a
+GBFS) and WPN (the config's bag, or the ``--bag-models`` kernels of its bag's
+weights) with each ``--loops`` setting ``MAX_IT/EVERY``, a
 trailing ``p`` for the kernels' own greedy moves (the paper's; else legal moves only).
 Each row: search % and path excess % with 95% bootstrap intervals, time per query, the
 kernel's reach, and its place against the front at its path excess (``report.placements``:
@@ -38,6 +40,8 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=64)
     ap.add_argument("--maps", type=int, default=1500)
     ap.add_argument("--loops", nargs="+", default=list(DEFAULT_LOOPS))
+    ap.add_argument("--bag-models", nargs="+", default=None,
+                    help="the bag's models (default: the config's eval.bag_models)")
     args = ap.parse_args()
     options = config.load_config("mixed64").eval
     query_set = benchmark.generalized_set(options, args.size, args.maps)
@@ -49,7 +53,9 @@ def main() -> None:
     outputs = {name: planners.get_planner(name)(*queries) for name in planners.FRONT}
     optimal = outputs["A*"].length
     kernels = benchmark.load_weights(["WPN"], checkpoint.WEIGHTS_DIR / "mixed64", options.bag)
-    bag = planners.bag_kernel(kernels, options.bag_models)
+    bag_models = tuple(args.bag_models or options.bag_models)
+    bag = planners.bag_kernel(kernels, bag_models)
+    print(f"# WPN's bag: {', '.join(bag_models)} kernels of {', '.join(options.bag)}")
     for text in args.loops:
         loop = parse_loop(text)
         plan = wpn.make_planner(bag, wpn.LoopOptions(erase_loops=options.wpn_erase_loops, **loop))
