@@ -327,6 +327,31 @@ def test_compiles_once_per_shape():
     assert rollout.cache_size() == before + 1
 
 
+def test_a_traced_step_count_gives_the_rollout_of_that_many_steps():
+    # One program (buffers of 12 steps) for every step count: each gives what the static
+    # rollout of max_steps = that count gives, then the stopped map's cell repeated.
+    rng = np.random.default_rng(3)
+    grids = rng.random((_B, _H, _W)) < 0.2
+    grids[:, 0, 0] = grids[:, -1, -1] = False
+    starts, goals = np.zeros((_B, 2), np.int32), np.full((_B, 2), (_H - 1, _W - 1), np.int32)
+    keys = jnp.asarray(jax.random.split(jax.random.key_data(jax.random.key(3)), _B))
+    body = chex.assert_max_traces(n=1)(
+        lambda steps: rollout.rollout_body(random_step, None, keys, grids, starts, goals,
+                                           max_steps=12, num_steps=steps))
+    traced = jax.jit(body)
+    for steps in (1, 5, 12):
+        got = jax.device_get(traced(jnp.int32(steps)))
+        own = jax.device_get(rollout.rollout(random_step, None, keys, grids, starts, goals,
+                                             max_steps=steps))
+        np.testing.assert_array_equal(got.trace[:, : steps + 1], own.trace)
+        tail = got.trace[:, steps:]
+        np.testing.assert_array_equal(tail, np.broadcast_to(own.final[:, None], tail.shape))
+        np.testing.assert_array_equal(got.actions[:, :steps], own.actions)
+        assert (got.actions[:, steps:] == -1).all()
+        for field in ("steps", "reached", "stuck", "final", "carry"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(own, field))
+
+
 @pytest.mark.parametrize("kwargs, message", [
     (dict(starts=cells((0, 0), (5, 1))), r"map 1: start \(5, 1\) is outside"),
     (dict(goals=cells((0, 1), (1, 1))), r"map 1: goal \(1, 1\) is on an obstacle"),

@@ -407,6 +407,47 @@ def test_compiles_once_per_shape(kernels):
     assert wpn.cache_size() == before
 
 
+RESULT_FIELDS = ("success", "length", "joined_length", "path", "path_len", "waypoints",
+                 "num_waypoints", "kernel_reached", "expanded", "generated", "expansions",
+                 "touched", "expanded_mask", "generated_mask", "touched_mask", "iterations")
+
+
+@pytest.mark.parametrize("every, members", [(None, ("towards", "view")), (2, ("towards",))])
+def test_one_compile_serves_every_max_it_with_the_same_results(kernels, every, members):
+    # max_it is a traced value of the loop: under one max_it_bound a sweep compiles once,
+    # and each max_it gives what its own program (max_it_bound = max_it) gives.
+    grids, starts, goals = random_queries(5, 0.25, batch=16)
+    kernel = wpn.bag([kernels[name] for name in members])
+    shared, compiled = {}, []
+    for max_it in (3, 7):
+        shared[max_it] = wpn.plan_batch(kernel, grids, starts, goals, max_it=max_it,
+                                        waypoint_every=every, max_it_bound=8,
+                                        return_masks=True)
+        compiled.append(wpn.cache_size())
+    assert compiled[1] == compiled[0]
+    assert shared[3].iterations > 1 and (shared[7].num_waypoints > 0).any()
+    for max_it, got in list(shared.items())[: 1 if every is None else 2]:  # compiles
+        own = wpn.plan_batch(kernel, grids, starts, goals, max_it=max_it,
+                             waypoint_every=every, return_masks=True)
+        for field in RESULT_FIELDS:
+            np.testing.assert_array_equal(getattr(got, field), getattr(own, field), field)
+
+
+@pytest.mark.parametrize("max_it, every, waypoints", [
+    (3, None, [[0, 3], [0, 6], [0, 9]]), (5, None, [[0, 5], [0, 10]]),
+    (3, 2, [[0, 2], [0, 3], [0, 5], [0, 6], [0, 8], [0, 9]]),
+    (8, 3, [[0, 3], [0, 6], [0, 8]]),
+])
+def test_max_it_under_a_larger_bound_walks_its_own_steps(kernels, max_it, every, waypoints):
+    # On an empty row the towards-goal kernel walks east a cell a step: under
+    # max_it_bound 8 each max_it still ends its rollouts after max_it steps.
+    grid = np.zeros((1, 1, 12), bool)
+    res = wpn.plan_batch(kernels["towards"], grid, np.array([[0, 0]]), np.array([[0, 11]]),
+                         max_it=max_it, waypoint_every=every, max_it_bound=8)
+    assert res.waypoints[0, : res.num_waypoints[0]].tolist() == waypoints
+    assert res.success[0] and res.kernel_reached[0] and res.length[0] == 11
+
+
 def test_partial_map_kernel_stays_on_known_cells_and_astar_crosses_unknown(kernels):
     belief = np.zeros((1, 10, 10), bool)
     known = np.zeros((1, 10, 10), bool)
@@ -467,6 +508,8 @@ def test_planners(kernels):
      "waypoint_every must be at most max_it"),
     (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=2, legal_moves_only=1),
      "legal_moves_only"),
+    (lambda k, g: wpn.plan_batch(k, g, [[0, 0]], [[1, 1]], max_it=3, max_it_bound=2),
+     "max_it_bound must be at least max_it"),
     (lambda k, g: wpn.bag([]), "bag"),
 ])
 def test_bad_inputs_raise_clear_errors(kernels, call, match):

@@ -116,10 +116,16 @@ def _freeze(active, new, old):
 def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
                  max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
                  dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
-                 legal_moves_only: bool = False, rays=None) -> RolloutResult:
+                 legal_moves_only: bool = False, rays=None, num_steps=None) -> RolloutResult:
     """The pure, unchecked body of :func:`rollout` (jit it yourself, or call ``rollout``).
     ``rays``: :func:`wpn_jax.features.ray_tables` of these ``grids`` and ``known`` with
-    this ``ray_cap`` (when several rollouts share them), built here when not given."""
+    this ``ray_cap`` (when several rollouts share them), built here when not given.
+
+    ``num_steps``: a traced int in [1, max_steps] (None: max_steps), the steps to run, so
+    that one compiled program serves every rollout length up to ``max_steps`` (the
+    waypoint loop's ``max_it`` sweep). The buffers keep ``max_steps`` steps: every map
+    stops after ``num_steps`` (its cell repeats in the rest of the trace, actions -1), and
+    the steps before are those of a rollout with ``max_steps = num_steps``."""
     grids = jnp.asarray(grids, bool)
     starts = jnp.asarray(starts, jnp.int32)
     goals = jnp.asarray(goals, jnp.int32)
@@ -175,10 +181,24 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
         state, action = step(state, t)
         return state, (state.cell, action)
 
-    final, (cells, actions) = jax.lax.scan(body, init, jnp.arange(max_steps))
-    trace = jnp.concatenate([starts[:, None], jnp.swapaxes(cells, 0, 1)], axis=1)
+    if num_steps is None:
+        final, (cells, actions) = jax.lax.scan(body, init, jnp.arange(max_steps))
+        trace = jnp.concatenate([starts[:, None], jnp.swapaxes(cells, 0, 1)], axis=1)
+        actions = actions.T
+    else:  # a while loop over num_steps steps, writing into buffers of max_steps
+        def write(t, loop):
+            state, trace, actions = loop
+            state, (cell, action) = body(state, t)
+            return state, trace.at[:, t + 1].set(cell), actions.at[:, t].set(action)
+
+        trace = jnp.broadcast_to(starts[:, None], (num_maps, max_steps + 1, 2))
+        actions = jnp.full((num_maps, max_steps), -1, jnp.int32)
+        final, trace, actions = jax.lax.fori_loop(0, num_steps, write,
+                                                  (init, trace, actions))
+        after = jnp.arange(max_steps + 1)[None, :, None] > num_steps  # as if frozen
+        trace = jnp.where(after, final.cell[:, None], trace)
     return RolloutResult(trace=trace, steps=final.steps, reached=final.reached,
-                         stuck=final.stuck, final=final.cell, actions=actions.T,
+                         stuck=final.stuck, final=final.cell, actions=actions,
                          carry=final.carry)
 
 

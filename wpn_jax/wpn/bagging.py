@@ -41,9 +41,10 @@ def bag_winner(traces, goals) -> jax.Array:
 
 
 def _member_traces(groups, latents, grids, starts, goals, known, max_steps,
-                   legal_moves_only=False, rays=None):
+                   legal_moves_only=False, rays=None, num_steps=None):
     """Every member's rollout trace from ``starts``: (M, B, max_steps + 1, 2). ``rays``:
-    the maps' ``features.ray_tables`` (built here when not given)."""
+    the maps' ``features.ray_tables`` (built here when not given); ``num_steps``: a
+    traced step count up to ``max_steps`` (``rollout.rollout_body``)."""
     num_maps = starts.shape[0]
     rays = features.ray_tables(grids, known) if rays is None else rays
     traces, indices = [], []
@@ -55,7 +56,8 @@ def _member_traces(groups, latents, grids, starts, goals, known, max_steps,
             return rollout.rollout_body(group.step_fn, params, carry, grids, starts, goals,
                                         known, max_steps=max_steps,
                                         block_unknown_moves=known is not None,
-                                        legal_moves_only=legal_moves_only, rays=rays).trace
+                                        legal_moves_only=legal_moves_only, rays=rays,
+                                        num_steps=num_steps).trace
         size = len(group.indices)
         if group.with_latent:
             traces.append(jax.vmap(one)(group.params, latent))

@@ -7,6 +7,10 @@ map stops when its kernel reached the goal, its new end cell repeats an earlier 
 otherwise A* (``astar.plan_callback``, one host call per iteration for the batch,
 finished maps skipped) plans each segment. :class:`LoopOptions` holds the loop's
 settings, built once (from a config's ``eval`` section: :meth:`LoopOptions.from_config`).
+
+``max_it`` is a traced value of the compiled loop, not a static one: the rollouts run
+``max_it`` steps in buffers of ``max_it_bound`` steps, so a sweep over ``max_it`` with one
+``max_it_bound`` (its largest value) compiles the loop once.
 """
 
 from __future__ import annotations
@@ -35,6 +39,12 @@ class LoopOptions:
     ``max_it``: steps of each rollout (the paper: 10 for WPN). ``waypoint_every`` (1 to
     ``max_it``, default ``max_it``): a waypoint every that many steps of the winner's
     trace, its end cell always (the default is the paper's: the end cell alone).
+    ``max_it_bound`` (default ``max_it``): the longest rollout the compiled loop holds;
+    loops that differ in ``max_it`` alone share a program when they share it (give a
+    sweep's largest ``max_it``). Their results are those of their own ``max_it_bound``
+    but where bag members reach the goal with traces of equal length: the float32 sums
+    of those lengths (over buffers of another size) may then round apart differently
+    and pick another winner (one kernel: never; benchmarks/README.md, "WPN's max_it").
     ``legal_moves_only``: the kernels take their greedy move among those that would not be
     refused (``rollout.rollout``). ``max_waypoints`` (default H*W: no extra bound, since
     waypoints never repeat). ``erase_loops=False`` joins the segments as the paper does,
@@ -46,9 +56,16 @@ class LoopOptions:
     legal_moves_only: bool = False
     max_waypoints: int | None = None
     erase_loops: bool = True
+    max_it_bound: int | None = None
 
     def __post_init__(self):
         max_it = check_int("max_it", self.max_it, 1)
+        bound = max_it if self.max_it_bound is None else check_int(
+            "max_it_bound", self.max_it_bound, 1)
+        if bound < max_it:
+            raise PlanningInputError(f"max_it_bound must be at least max_it ({max_it}), got "
+                                     f"{bound}")
+        object.__setattr__(self, "max_it_bound", bound)
         every = max_it if self.waypoint_every is None else check_int(
             "waypoint_every", self.waypoint_every, 1)
         if every > max_it:
@@ -76,11 +93,18 @@ class LoopOptions:
         return cls(max_it=options.wpn_kernel_max_it, erase_loops=options.wpn_erase_loops)
 
     def static(self, height: int, width: int) -> dict:
-        """The jitted loop's static arguments for H x W maps (``max_waypoints`` resolved)."""
-        return dict(max_it=self.max_it, waypoint_every=self.waypoint_every,
+        """The jitted loop's static arguments for H x W maps (``max_waypoints`` resolved;
+        ``waypoint_every`` None for the end cell alone, whatever ``max_it``)."""
+        every = None if self.waypoint_every == self.max_it else self.waypoint_every
+        return dict(max_it_bound=self.max_it_bound, waypoint_every=every,
                     legal_moves_only=self.legal_moves_only, erase_loops=self.erase_loops,
                     max_waypoints=(height * width if self.max_waypoints is None
                                    else self.max_waypoints))
+
+    def traced(self) -> dict:
+        """The jitted loop's traced arguments: ``max_it`` and its :func:`segment_cells`."""
+        return dict(max_it=np.int32(self.max_it),
+                    segment_limit=np.int32(segment_cells(self.max_it)))
 
 
 @struct.dataclass
@@ -133,12 +157,23 @@ def waypoint_steps(max_it: int, waypoint_every: int) -> tuple[int, ...]:
     return tuple(range(waypoint_every, max_it, waypoint_every)) + (max_it,)
 
 
-def _propose(groups, latents, maps, cur, goals, known, active, rolled, max_it,
-             waypoint_every, legal_moves_only, rays):
-    """The bag's trace cells at ``waypoint_steps`` from every active map's current cell,
-    (B, K, 2), the end cell last (other maps get cur), and ``rolled`` (B, H, W) with every
-    member's trace cells of the active maps added."""
-    steps = np.array(waypoint_steps(max_it, waypoint_every))
+def _trace_steps(max_it, max_it_bound: int, waypoint_every: int | None):
+    """(steps (K,), count): the :func:`waypoint_steps` of a traced ``max_it`` padded to
+    the K of ``max_it_bound`` (the padding repeats ``max_it``), and how many are real.
+    ``waypoint_every`` None: the end cell alone."""
+    if waypoint_every is None:
+        return jnp.reshape(max_it, (1,)), 1
+    k = len(waypoint_steps(max_it_bound, waypoint_every))
+    steps = jnp.minimum(waypoint_every * jnp.arange(1, k + 1, dtype=jnp.int32), max_it)
+    return steps, (max_it + waypoint_every - 1) // waypoint_every
+
+
+def _propose(groups, latents, maps, cur, goals, known, active, rolled, steps, max_it,
+             max_it_bound, legal_moves_only, rays):
+    """The bag's trace cells at ``steps`` (K,) (:func:`_trace_steps`) from every active
+    map's current cell, (B, K, 2) (other maps get cur), and ``rolled`` (B, H, W) with
+    every member's trace cells of the active maps added. The members roll out ``max_it``
+    steps (traced) in buffers of ``max_it_bound``."""
     stay = jnp.broadcast_to(cur[:, None], (cur.shape[0], len(steps), 2))
     num_maps = cur.shape[0]
     n_active = active.sum()
@@ -154,8 +189,9 @@ def _propose(groups, latents, maps, cur, goals, known, active, rolled, max_it,
             lats = tuple(None if x is None else x[:, idx] if size < num_maps else x
                          for x in latents)
             traces = _member_traces(groups, lats, pick(maps), pick(cur), pick(goals),
-                                    None if known is None else pick(known), max_it,
-                                    legal_moves_only, rays.take(idx) if size < num_maps else rays)
+                                    None if known is None else pick(known), max_it_bound,
+                                    legal_moves_only, rays.take(idx) if size < num_maps else rays,
+                                    num_steps=max_it)
             win = bag_winner(traces, pick(goals))
             nxt = traces[win[:, None], jnp.arange(size)[:, None], steps[None]]
             rows = jnp.where(valid, idx, num_maps)  # num_maps: out of bounds, dropped
@@ -174,16 +210,19 @@ def _propose(groups, latents, maps, cur, goals, known, active, rolled, max_it,
     return jax.lax.switch(branch, [level(size) for size in sizes])
 
 
-def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_waypoints,
-               erase_loops, waypoint_every, legal_moves_only):
+def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_limit, *,
+               max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only):
+    """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place)."""
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
     shared = grids.ndim == 2
     maps = jnp.broadcast_to(grids, (num_maps, height, width)) if shared else grids
     batch = jnp.arange(num_maps)
-    seg = segment_cells(max_it)
-    plan = jax.vmap(functools.partial(astar.plan_callback, max_path_len=seg),
+    # The segments' path buffers hold max_it_bound's segments; max_it's are checked.
+    plan = jax.vmap(functools.partial(astar.plan_callback,
+                                      max_path_len=segment_cells(max_it_bound)),
                     in_axes=(None if shared else 0, 0, 0, 0))
+    steps, num_steps = _trace_steps(max_it, max_it_bound, waypoint_every)
 
     def cond(s: _LoopState):
         return jnp.any(s.active) & (s.it < max_waypoints)
@@ -198,7 +237,7 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
         res = plan(grids, s.cur, nxt, go_on)
         # The trace is free and legal, so A* reaches it within segment_cells: a segment
         # that fails or is longer is a bug; the map stops and plan_batch raises.
-        broken = go_on & (~res.success | (res.path_len > seg))
+        broken = go_on & (~res.success | (res.path_len > segment_limit))
         advance = go_on & ~broken
         straight, diagonal = move_counts(res.path, jnp.where(advance, res.path_len, 0), jnp)
         count = s.count + advance
@@ -222,13 +261,14 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
 
     def body(s: _LoopState):
         proposed, rolled = _propose(groups, latents, maps, s.cur, goals, known, s.active,
-                                    s.rolled, max_it, waypoint_every, legal_moves_only, rays)
+                                    s.rolled, steps, max_it, max_it_bound, legal_moves_only,
+                                    rays)
         s = s.replace(rolled=rolled)
-        last = proposed.shape[1] - 1
-        if last == 0:  # the paper's loop: the end cell alone
+        if waypoint_every is None:  # the paper's loop: the end cell alone
             s = to_waypoint(s, proposed[:, 0], True)
         else:
-            s = jax.lax.fori_loop(0, last + 1,
+            last = num_steps - 1
+            s = jax.lax.fori_loop(0, num_steps,
                                   lambda k, s: to_waypoint(s, proposed[:, k], k == last), s)
         return s.replace(it=s.it + 1)
 
@@ -250,7 +290,7 @@ def _loop_body(groups, latents, grids, starts, goals, known, *, max_it, max_wayp
     return jax.lax.while_loop(cond, body, init)
 
 
-_loop = jax.jit(_loop_body, static_argnames=("max_it", "max_waypoints", "erase_loops",
+_loop = jax.jit(_loop_body, static_argnames=("max_it_bound", "max_waypoints", "erase_loops",
                                              "waypoint_every", "legal_moves_only"))
 
 

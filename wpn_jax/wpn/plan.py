@@ -63,13 +63,14 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
                                  f"keywords, not both; got {options!r} and {sorted(loop)}")
     grids, starts, goals, known = _check_inputs(kernel, grids, starts, goals, known)
     n, (h, w) = len(starts), grids.shape[-2:]
-    static = options.static(h, w)
+    static, traced = options.static(h, w), options.traced()
     erase_loops, max_it = options.erase_loops, options.max_it
-    _precompile(kernel, grids, starts, goals, known, static)
+    _precompile(kernel, grids, starts, goals, known, traced, static)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
     with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
-        state = _loop(kernel.groups, latents, grids, starts, goals, known, **static)
+        state = _loop(kernel.groups, latents, grids, starts, goals, known, **traced,
+                      **static)
         state = jax.tree.map(np.asarray, state)
     if state.broken.any():
         raise InvariantError(
@@ -104,11 +105,12 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
         seconds=time.perf_counter() - began)
 
 
-def _precompile(kernel, grids, starts, goals, known, static) -> None:
-    """Compile the encoders and the waypoint loop (``static``: its static arguments) for
-    these shapes without running them."""
+def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
+    """Compile the encoders and the waypoint loop (``traced`` and ``static``: its
+    arguments, LoopOptions) for these shapes without running them."""
     latents = _abstract_latents(kernel, grids, known, len(starts))
-    _loop.lower(kernel.groups, latents, grids, starts, goals, known, **static).compile()
+    _loop.lower(kernel.groups, latents, grids, starts, goals, known, **traced,
+                **static).compile()
 
 
 def _waypoint_list(order, count, width):
