@@ -57,22 +57,9 @@ def main() -> None:
         outputs[f"WPN {text}"] = plan(*queries)
     outcomes = [benchmark.Outcome.of(query_set, name, out, optimal)
                 for name, out in outputs.items()]
-    placed = {p.planner: p for p in report.placements(
-        outcomes, [o.planner for o in outcomes if o.planner.startswith("WPN")])}
-    print("| planner | search % | path excess % | kernel reach % | ms / query | "
-          "search - front's at its excess |")
-    print("|---|---|---|---|---|---|")
-    astar_ms = 1000 * outputs["A*"].seconds / query_set.num_queries
-    for outcome in outcomes:
-        row = benchmark.outcome_row(outcome)
-        gap = placed.get(outcome.planner)
-        where = "" if gap is None else (f"{gap.gap:+.2f} [{gap.gap_ci[0]:+.2f}, "
-                                        f"{gap.gap_ci[1]:+.2f}] ({gap.verdict})")
-        ms = 1000 * row["time_per_query_s"]
-        print(f"| {outcome.planner} | {benchmark.row_cell('search_pct', row)} | "
-              f"{benchmark.row_cell('path_excess_pct', row)} | "
-              f"{benchmark.row_cell('kernel_reach_pct', row)} | "
-              f"{ms:.3f} ({ms / astar_ms:.1f}x A*) | {where} |", flush=True)
+    wpn_names = [o.planner for o in outcomes if o.planner.startswith("WPN")]
+    print("\n".join(report.placement_table(outcomes, wpn_names, (
+        "search_pct", "path_excess_pct", "kernel_reach_pct"))))
 
 
 if __name__ == "__main__":

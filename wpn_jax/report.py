@@ -105,6 +105,32 @@ class Placement:
                 "front's search.")
 
 
+# Short column titles of placement_table.
+FRONT_COLUMNS = {"search_pct": "search %", "path_excess_pct": "path excess %",
+                 "success_rate": "success %", "kernel_reach_pct": "kernel reach %"}
+
+
+def placement_table(outcomes: list[benchmark.Outcome], to_place, columns) -> list[str]:
+    """Markdown lines of one set's outcomes (A*'s among them): a row per planner with the
+    rates ``columns`` (of FRONT_COLUMNS) and their intervals, the time per query (and x
+    A*'s), and for the planners ``to_place`` their search minus the front's at their
+    path excess with its paired interval (:func:`placements`). The benchmarks' table."""
+    placed = {p.planner: p for p in placements(outcomes, to_place)}
+    rows = {o.planner: benchmark.outcome_row(o) for o in outcomes}
+    astar_ms = 1000 * rows["A*"]["time_per_query_s"]
+    lines = ["| planner | " + " | ".join(FRONT_COLUMNS[c] for c in columns)
+             + " | ms / query | search - front's at its excess |",
+             "|---|" + "---|" * (len(columns) + 2)]
+    for name, row in rows.items():
+        gap = placed.get(name)
+        where = "" if gap is None else (f"{gap.gap:+.2f} [{gap.gap_ci[0]:+.2f}, "
+                                        f"{gap.gap_ci[1]:+.2f}] ({gap.verdict})")
+        ms = 1000 * row["time_per_query_s"]
+        lines.append(f"| {name} | " + " | ".join(benchmark.row_cell(c, row) for c in columns)
+                     + f" | {ms:.3f} ({ms / astar_ms:.1f}x A*) | {where} |")
+    return lines
+
+
 def front_search_at(excess: np.ndarray, search: np.ndarray, at: float) -> float:
     """The least search the front's points (``excess``, ``search``) reach at path excess
     ``at`` or less, linear between points: a planner with more excess than a point

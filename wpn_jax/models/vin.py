@@ -221,6 +221,12 @@ class ValueMaps:
     policy_kernel: jax.Array
     policy_bias: jax.Array
 
+    def values(self, num_maps: int):
+        """The last v of the first ``num_maps`` maps without their wall ring, (B, H, W):
+        the network's value of each cell for reaching the goal (higher: nearer)."""
+        v = self.planes[:, 1, 1:-1, 1:-1, :]  # (C, H, W, chunk)
+        return jnp.moveaxis(v, -1, 1).reshape(-1, *v.shape[1:3])[:num_maps]
+
     def logits(self, cells):
         """Logits (B, 8) at one cell (B, 2) (row, col) of each map: q from the 3x3
         neighbourhoods of r and v there (one gather) with the loop's own sums, then the

@@ -2,7 +2,8 @@
 
 :mod:`.registry` maps names to planners (:func:`get_planner`); :mod:`.search` holds the
 classic searches, :mod:`.kernels` the LSTM kernels' single-shot and waypoint planners,
-:mod:`.vin` and :mod:`.mpnet` the VIN and MPNet baselines. Every planner returns a
+:mod:`.vin` and :mod:`.mpnet` the VIN and MPNet baselines, :mod:`.vin_heuristic` A* with
+the VIN's calibrated values as its heuristic (``A*-VIN-h``). Every planner returns a
 :class:`~wpn_jax.outputs.PlannerOutput` (re-exported here).
 """
 
@@ -32,12 +33,29 @@ from wpn_jax.planners.registry import (
     get_planner,
     own_weights_name,
 )
-from wpn_jax.planners.search import FRONT, PLANNERS, SEARCH_OPTIONS, as_query_batch
+from wpn_jax.planners.search import (
+    FRONT,
+    PLANNERS,
+    SEARCH_OPTIONS,
+    as_query_batch,
+    search_planner,
+)
 from wpn_jax.planners.vin import per_size_vin_weights, vin_planner, vin_policy
+from wpn_jax.planners.vin_heuristic import (
+    Calibration,
+    fit_calibration,
+    load_calibration,
+    save_calibration,
+    vin_heuristic_maps,
+    vin_heuristic_planner,
+    vin_values,
+)
 
 __all__ = ["FRONT", "LEARNED", "OPTIONAL_FIELDS", "OWN_WEIGHTS", "OWN_WEIGHTS_NAMES",
-           "PLANNERS", "Planner", "PlannerOutput", "QUERY_FIELDS", "SEARCH_OPTIONS",
-           "as_query_batch", "bag_kernel", "concatenate_outputs", "config_bag",
-           "default_options", "distinct_cells", "get_planner", "kernel_planner", "load_bag",
-           "mpnet_planner", "own_weights_name", "per_size_vin_weights", "timed_rollout",
-           "trace_output", "vin_planner", "vin_policy", "waypoint_kernel"]
+           "PLANNERS", "Calibration", "Planner", "PlannerOutput", "QUERY_FIELDS",
+           "SEARCH_OPTIONS", "as_query_batch", "bag_kernel", "concatenate_outputs",
+           "config_bag", "default_options", "distinct_cells", "fit_calibration",
+           "get_planner", "kernel_planner", "load_bag", "load_calibration", "mpnet_planner",
+           "own_weights_name", "per_size_vin_weights", "save_calibration", "search_planner",
+           "timed_rollout", "trace_output", "vin_heuristic_maps", "vin_heuristic_planner",
+           "vin_planner", "vin_policy", "vin_values", "waypoint_kernel"]

@@ -53,6 +53,49 @@ def per_size_vin_weights(h: int, w: int) -> str | None:
     return f"vin{h}" if h == w else None
 
 
+def vin_weights_name(h: int, w: int, weights: str | None = None) -> str:
+    """The exported weights (``weights/<it>``) a VIN planner uses on H x W maps:
+    ``weights`` when given, else the per-size VIN's; MissingWeightsError when absent."""
+    name = weights or per_size_vin_weights(h, w)
+    if name is None or not (WEIGHTS_DIR / name).is_dir():
+        raise MissingWeightsError(
+            f"no VIN weights for {h}x{w} maps ({WEIGHTS_DIR / str(name)}); train them: "
+            "python train.py --config vin<S> --export weights/vin<S>")
+    return name
+
+
+def vin_models(model=None, weights: str | None = None):
+    """``model_for(h, w) -> VIN``: ``model`` for every map size, else the weights of
+    :func:`vin_weights_name`, each loaded once."""
+    loaded = {}
+
+    def model_for(h: int, w: int):
+        if model is not None:
+            return model
+        name = vin_weights_name(h, w, weights)
+        if name not in loaded:
+            loaded[name] = load_vin(WEIGHTS_DIR / name)[0]
+        return loaded[name]
+
+    return model_for
+
+
+def checked_queries(grids, starts, goals):
+    """A planner's query batch (:func:`as_query_batch`) with its cells checked."""
+    grids, starts, goals = as_query_batch(grids, starts, goals)
+    check_cells("starts", starts, grids)
+    check_cells("goals", goals, grids)
+    return grids, starts, goals
+
+
+def compile_policy_maps(vin: VIN, num_maps: int, h: int, w: int) -> None:
+    """Compile :func:`~wpn_jax.models.vin.policy_maps` for this batch shape, so that a
+    planner times the value iteration apart from its compilation."""
+    graphdef, state = nnx.split(vin)
+    policy_maps.lower(graphdef, state, jax.ShapeDtypeStruct((num_maps, h, w), bool),
+                      jax.ShapeDtypeStruct((num_maps, 2), np.int32)).compile()
+
+
 def vin_planner(model=None, *, weights: str | None = None,
                 steps_per_side: float = 2.0) -> Planner:
     """The VIN rolled out greedily once (a blocked move stays; the stuck rule; at most
@@ -60,30 +103,14 @@ def vin_planner(model=None, *, weights: str | None = None,
     else the exported weights ``weights/<weights>`` (``"vin64"``: the paper's VIN64), or
     by default ``weights/vin<S>`` for S x S maps (the paper's per-size VIN). Timed: the
     value iteration and the rollout, not the compilation or the loading."""
-    loaded = {}
-
-    def model_for(h: int, w: int):
-        if model is not None:
-            return model
-        name = weights or per_size_vin_weights(h, w)
-        if name is None or not (WEIGHTS_DIR / name).is_dir():
-            raise MissingWeightsError(
-                f"no VIN weights for {h}x{w} maps ({WEIGHTS_DIR / str(name)}); train them: "
-                "python train.py --config vin<S> --export weights/vin<S>")
-        if name not in loaded:
-            loaded[name] = load_vin(WEIGHTS_DIR / name)[0]
-        return loaded[name]
+    model_for = vin_models(model, weights)
 
     def plan(grids, starts, goals) -> PlannerOutput:
-        grids, starts, goals = as_query_batch(grids, starts, goals)
+        grids, starts, goals = checked_queries(grids, starts, goals)
         n, h, w = grids.shape
-        check_cells("starts", starts, grids)
-        check_cells("goals", goals, grids)
         vin = model_for(h, w)
         max_steps = max(1, int(steps_per_side * (h + w)))
-        graphdef, state = nnx.split(vin)
-        policy_maps.lower(graphdef, state, jax.ShapeDtypeStruct(grids.shape, bool),
-                          jax.ShapeDtypeStruct((n, 2), np.int32)).compile()
+        compile_policy_maps(vin, n, h, w)
         out = timed_rollout(lambda: vin_policy(vin, grids, starts, goals), grids, starts,
                             goals, max_steps)
         # Value iteration updates every cell of the map: that is what VIN touches.
