@@ -18,7 +18,7 @@ from wpn_jax.errors import PlanningInputError
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 # Figures each notebook must show at its small size (image/png outputs).
-FIGURES = {"01_quickstart.ipynb": 5, "02_heuristics.ipynb": 5, "03_partial_maps.ipynb": 3}
+FIGURES = {"01_quickstart.ipynb": 5, "02_heuristics.ipynb": 7, "03_partial_maps.ipynb": 3}
 
 
 def _code_cells(nb):
@@ -128,6 +128,10 @@ def test_figure_builders_return_figures(tmp_path):
     fig = viz.side_by_side(grid, (1, 1), (10, 10), {"A*": viz.search_panel(found)})
     assert isinstance(fig, Figure) and len(fig.axes) == 1
     assert isinstance(viz.maps_figure(np.stack([grid] * 5), columns=4), Figure)
+    estimates = astar.heuristic_map("octile", grid.shape, (10, 10))
+    fig = viz.heuristic_figure(grid, (1, 1), (10, 10), {"octile": estimates},
+                               {"A*": viz.search_panel(found)})
+    assert len(fig.axes) == 3  # the estimates, their colour bar, the search
     rows = [{"planner": "A*", "search_pct": 9.0, "path_excess_pct": 0.0},
             {"planner": "WPN", "series": "WPN", "max_it": 5, "search_pct": 4.0,
              "path_excess_pct": 12.0},

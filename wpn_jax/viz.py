@@ -1,6 +1,6 @@
-"""Figures: a map with the cells a planner searched, its path, start and goal; partial-map
-runs frame by frame; metric trade-offs of several planners; the search / path-excess
-front.
+"""Figures: a map with the cells a planner searched, its path, start and goal; heuristic
+maps beside them; partial-map runs frame by frame; metric trade-offs of several planners;
+the search / path-excess front.
 
 The layout follows the WPN paper's Figure 1 (obstacles black, searched cells gray, the
 path, start, goal, waypoints as disks), in colours that colour-blind readers and gray
@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -32,6 +33,9 @@ START_COLOUR, GOAL_COLOUR = "#E69F00", "#CC79A7"
 # Cell classes drawn by one colour map: free, generated (open), expanded, obstacle.
 CELL_COLOURS = ("white", "#d9d9d9", "#969696", "black")
 _CELL_MAP = ListedColormap(CELL_COLOURS)
+# Heuristic estimates: a perceptually uniform map that gray print keeps in order; masked
+# cells (obstacles) black.
+_ESTIMATE_MAP = colormaps["viridis"].with_extremes(bad="black")
 VECTOR_SUFFIX = ".svg"
 
 
@@ -132,6 +136,33 @@ def side_by_side(grid, start, goal, panels: dict[str, dict], suptitle: str | Non
     cell_legend(fig, searched=any(d.get("expanded_mask") is not None
                                   for d in panels.values()),
                 waypoints=any(d.get("waypoints") is not None for d in panels.values()))
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10)
+    return fig
+
+
+def heuristic_figure(grid, start, goal, estimates: dict[str, np.ndarray],
+                     searches: dict[str, dict], suptitle: str | None = None) -> Figure:
+    """Heuristic maps beside searches on one query: a panel per entry of ``estimates``
+    (title -> (H, W) values, drawn as an image with a colour bar, obstacles black), then
+    a panel per entry of ``searches`` (title -> draw_query keywords), in a row."""
+    grid = np.asarray(grid, bool)
+    count = len(estimates) + len(searches)
+    fig = Figure(figsize=(3.3 * count, 3.9), layout="constrained")
+    axes = fig.subplots(1, count, squeeze=False)[0]
+    marker = max(2.5, 120.0 / max(grid.shape))
+    for ax, (title, values) in zip(axes[:len(estimates)], estimates.items(), strict=True):
+        shown = np.ma.masked_array(np.asarray(values, float), mask=grid)
+        image = ax.imshow(shown, cmap=_ESTIMATE_MAP, interpolation="nearest")
+        fig.colorbar(image, ax=ax, shrink=0.75)
+        _endpoints(ax, start, goal, marker)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(title, fontsize=9)
+    for ax, (title, drawn) in zip(axes[len(estimates):], searches.items(), strict=True):
+        draw_query(ax, grid, start, goal, title=title, **drawn)
+    fig.get_layout_engine().set(rect=(0, 0.07, 1, 0.93))
+    cell_legend(fig, searched=bool(searches))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     return fig

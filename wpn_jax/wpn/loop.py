@@ -44,7 +44,7 @@ class LoopOptions:
     sweep's largest ``max_it``). Their results are those of their own ``max_it_bound``
     but where bag members reach the goal with traces of equal length: the float32 sums
     of those lengths (over buffers of another size) may then round apart differently
-    and pick another winner (one kernel: never; benchmarks/README.md, "WPN's max_it").
+    and pick another winner (one kernel: never; benchmarks/README.md, "WPN's max_it sweep").
     ``legal_moves_only``: the kernels take their greedy move among those that would not be
     refused (``rollout.rollout``). ``max_waypoints`` (default H*W: no extra bound, since
     waypoints never repeat). ``erase_loops=False`` joins the segments as the paper does,
