@@ -1,0 +1,593 @@
+"""Where WPN's time goes, and its floor: WPN and WPN-view beside A* and GBFS, one run.
+
+    python benchmarks/wpn_floor.py [--maps 1500] [--latency-queries 20] [--repeats 3]
+        [--compile-sizes 64 28] [--no-compile]
+
+Maps: the generalized suite's first ``--maps`` 64x64 maps (``benchmark.generalized_set``
+of mixed64's eval config, its dev split), half uniform, half house: benchmarks/wpn.py's.
+Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds them
+(``planners.waypoint_kernel`` with mixed64's eval section: WPN the ``eval.bag`` of
+``eval.bag_models`` kernels with the config's loop, WPN-view mixed64's view kernel with
+``eval.wpn_kernel_max_it``), run by ``wpn.plan_batch(..., return_paths=False)`` as
+``wpn.make_planner`` runs them. Times are also given as multiples of A*'s in this run.
+
+1. Amortized ms per query: one batch of all maps, warm, best of ``--repeats``.
+2. Latency: the first ``--latency-queries`` / 2 uniform and house maps, each alone (batch
+   1, warm, best of ``--repeats``): mean ms per query, and the mean wall time of a call.
+3. Where a waypoint planner's time goes, by wall-clock subtraction (no profiler), with
+   wrappers installed in this process only: of ``wpn.plan``'s jitted loop (timed to its
+   end) and of the host side of ``astar.plan_callback`` (each call's seconds, its
+   ``plan_batch``'s, its active queries, the bytes it gets and gives back). The loop is
+   rerun with the host's recorded answers replayed: the same course without the host's
+   work; the A* segments cost the difference. The rollouts are rerun alone: each
+   iteration's batch level (``wpn.batch_levels`` of its active maps, read from the
+   callback's active flags) for ``max_it`` steps of every member group
+   (``rollout.rollout_body``, one program per level, the ray tables built once as in the
+   loop). The host boundary: as many do-nothing ``jax.pure_callback`` calls with the same
+   operands and results; also with only the cells crossing (no maps in, no masks out).
+   Remainder = replayed loop - rollouts - boundary. After the loop: the final A*
+   (``astar.plan_batch`` as ``wpn.plan_batch`` calls it), then the joining and copies.
+4. The floor: LSTM map-steps per query (each active map's ``max_it`` steps per iteration,
+   every member) x multiply-adds per step (the 2-D weights of each member, read from the
+   loaded kernels: its LSTM cells and head; the features have no matmul) at this
+   machine's XLA throughput for the same steps at the same batch (each member group's
+   ``step_fn`` in a jitted ``lax.scan``, vmapped over the group as the loop does, inputs
+   varying per step so that nothing is hoisted; best of 7 calls).
+5. Cold compile of the waypoint loop per map shape and batch (and so its levels): first
+   call minus warm call, in a fresh process per map size with an empty
+   JAX_COMPILATION_CACHE_DIR (numba's A* warmed first): ``--maps`` maps, and for the first
+   size then one map (a single level).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import wpn_jax.wpn.plan as wpn_plan
+from wpn_jax import astar, benchmark, checkpoint, config, features, planners, rollout, wpn
+from wpn_jax.astar import callback as astar_callback
+
+ROOT = Path(__file__).resolve().parent.parent
+SIZE = 64
+WAYPOINT_PLANNERS = ("WPN-view", "WPN")
+LSTM_REPEATS = 7  # the LSTM steps alone are cheap and give the floor: the best of more
+
+
+def query_set(size: int, count: int):
+    options = config.load_config("mixed64").eval
+    if benchmark.split_name(options) != "dev":
+        sys.exit(f"mixed64's eval.split is {benchmark.split_label(options)}: run on dev")
+    s = benchmark.generalized_set(options, size, count)
+    return s.grids, s.starts, s.goals
+
+
+# -- Probes of the loop and its host callback (this process only) -----------------------
+
+class HostCall(NamedTuple):
+    seconds: float  # the host function, entry to exit
+    search: float  # of which astar.plan_batch
+    active: int  # queries it plans (the loop's go_on)
+    bytes_in: int  # what the host got
+    bytes_out: int  # what it gave back
+
+
+class Probe:
+    """What the waypoint-planner calls since ``reset`` did. ``mode`` "record" keeps the
+    host's answers, "replay" gives them back in order instead of searching: the same
+    loop, control flow and all, without the host's work."""
+
+    def __init__(self):
+        self.mode, self.tape = None, []
+        self.reset()
+
+    def reset(self):
+        self.calls, self.loop_s, self.search_s, self.cursor = [], 0.0, 0.0, 0
+
+
+PROBE = Probe()
+
+
+def _pack(out):
+    """An answer of the host, its (B, H, W) masks and (B, L, 2) paths cut to the rows that
+    differ from an idle query's (False, -1)."""
+    fields = []
+    for x in map(np.asarray, out):
+        idle = False if x.dtype == bool else -1
+        rows = np.flatnonzero((x != idle).reshape(len(x), -1).any(axis=1)) if x.ndim == 3 \
+            else None
+        fields.append(x.copy() if rows is None else (x.shape, x.dtype, idle, rows, x[rows]))
+    return type(out), fields
+
+
+def _unpack(packed):
+    kind, fields = packed
+    out = []
+    for field in fields:
+        if isinstance(field, tuple):
+            shape, dtype, idle, rows, values = field
+            field = np.full(shape, idle, dtype)
+            field[rows] = values
+        out.append(field)
+    return kind(*out)
+
+
+class _TimedLoop:
+    """The jitted loop, timed to its end (``lower`` passes through for the precompile)."""
+
+    def __init__(self, jitted):
+        self.jitted = jitted
+
+    def lower(self, *args, **kwargs):
+        return self.jitted.lower(*args, **kwargs)
+
+    def __call__(self, *args, **kwargs):
+        began = time.perf_counter()
+        out = jax.block_until_ready(self.jitted(*args, **kwargs))
+        PROBE.loop_s += time.perf_counter() - began
+        return out
+
+
+def install_probes() -> None:
+    """Wrap the loop and the callback's host side, before the loop is first traced (the
+    host function is bound when plan_callback is traced)."""
+    for module, name in ((wpn_plan, "_loop"), (astar_callback, "_callback_host"),
+                         (astar_callback, "plan_batch")):
+        if not hasattr(module, name):
+            sys.exit(f"{module.__name__}.{name} is gone: update install_probes")
+    host, search = astar_callback._callback_host, astar_callback.plan_batch
+
+    def timed_search(*args, **kwargs):
+        began = time.perf_counter()
+        try:
+            return search(*args, **kwargs)
+        finally:
+            PROBE.search_s += time.perf_counter() - began
+
+    def timed_host(*args, **kwargs):
+        began, searched = time.perf_counter(), PROBE.search_s
+        if PROBE.mode == "replay":
+            out, PROBE.cursor = _unpack(PROBE.tape[PROBE.cursor]), PROBE.cursor + 1
+        else:
+            out = host(*args, **kwargs)
+        PROBE.calls.append(HostCall(
+            time.perf_counter() - began, PROBE.search_s - searched,
+            int(np.count_nonzero(args[3])), sum(np.asarray(a).nbytes for a in args),
+            sum(np.asarray(x).nbytes for x in out)))
+        if PROBE.mode == "record":
+            PROBE.tape.append(_pack(out))
+        return out
+
+    wpn_plan._loop = _TimedLoop(wpn_plan._loop)
+    astar_callback._callback_host, astar_callback.plan_batch = timed_host, timed_search
+
+
+def best_of(fn, repeats: int) -> float:
+    """Best wall seconds of ``fn()`` (run once first, untimed: compiling)."""
+    jax.block_until_ready(fn())
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - began)
+    return min(times)
+
+
+def search_latency(planner, grids, starts, goals, repeats):
+    """A classic planner's best (seconds, wall seconds) of ``repeats`` calls after one."""
+    runs = []
+    for _ in range(repeats + 1):
+        began = time.perf_counter()
+        runs.append((planner(grids, starts, goals).seconds, time.perf_counter() - began))
+    return min(s for s, _ in runs[1:]), min(w for _, w in runs[1:])
+
+
+def run_wpn(kernel, loop, grids, starts, goals, repeats):
+    """(best WpnResult, its probe record, its wall seconds) of ``repeats`` calls after a
+    warm-up that records the host's answers; after each call the same one with them
+    replayed: the record's ``replay_s`` is the best such loop less the replaying."""
+    def call(mode):
+        PROBE.reset()
+        PROBE.mode = mode
+        began = time.perf_counter()
+        res = wpn.plan_batch(kernel, grids, starts, goals, options=loop, return_paths=False)
+        return res, time.perf_counter() - began
+
+    best, replays, PROBE.tape = None, [], []
+    try:
+        call("record")
+        for _ in range(repeats):
+            res, wall = call(None)
+            if best is None or res.seconds < best[0].seconds:
+                best = (res, dict(calls=PROBE.calls, loop_s=PROBE.loop_s), wall)
+            again, _ = call("replay")
+            if again.iterations != res.iterations or not np.array_equal(again.expanded,
+                                                                        res.expanded):
+                sys.exit("the replayed loop took another course: the replay is broken")
+            replays.append(PROBE.loop_s - sum(c.seconds for c in PROBE.calls))
+    finally:
+        PROBE.mode, PROBE.tape = None, []
+    best[1]["replay_s"] = min(replays)
+    return best
+
+
+def iteration_levels(calls, iterations, batch, loop):
+    """Active maps and rollout level per iteration, from the callback's active flags: an
+    iteration makes one call per waypoint step, and the maps A* plans at its last are
+    those active in the next (the loop's rule)."""
+    k = len(wpn.waypoint_steps(loop.max_it, loop.waypoint_every))
+    if len(calls) != k * iterations or calls[-1].active:
+        sys.exit(f"{len(calls)} host calls for {iterations} iterations of {k} waypoint "
+                 "steps: the loop's structure changed, update iteration_levels")
+    active = [batch] + [calls[i * k - 1].active for i in range(1, iterations)]
+    return active, [min(lv for lv in wpn.batch_levels(batch) if lv >= n) for n in active]
+
+
+# -- Rollouts, LSTM steps and the host boundary, alone ----------------------------------
+
+def _stacked_carry(carry0, n):
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), carry0)
+
+
+@functools.partial(jax.jit, static_argnames=("max_steps", "legal_moves_only"))
+def repeated_rollouts(group, grids, starts, goals, rays, rounds, *, max_steps,
+                      legal_moves_only):
+    """``rounds`` of a member group's rollouts (fresh carry), each from the last round's
+    end cells: the loop's rollouts at one level, in one program as there."""
+    carry = _stacked_carry(group.carry0, starts.shape[0])
+
+    def one_round(_, cells):
+        traces = jax.vmap(lambda p: rollout.rollout_body(
+            group.step_fn, p, carry, grids, cells, goals, max_steps=max_steps,
+            legal_moves_only=legal_moves_only, rays=rays).trace)(group.params)
+        return traces[0, :, -1]  # the whole traces are made, as the loop uses them
+    return jax.lax.fori_loop(0, rounds, one_round, starts)
+
+
+@functools.partial(jax.jit, static_argnames=("steps",))
+def repeated_lstm_steps(group, inputs, rounds, *, steps):
+    """Their LSTM steps alone: per round ``steps`` of the group's ``step_fn`` on ``inputs``
+    (B, F), shifted per step and round so that no matmul leaves the loops."""
+    carry = _stacked_carry(group.carry0, inputs.shape[0])
+    shifts = jnp.arange(steps, dtype=jnp.float32) * 1e-3
+
+    def member(p):
+        def one_round(r, acc):
+            def step(c, shift):
+                c, logits = group.step_fn(p, c, inputs + shift + r * 1e-6)
+                return c, jnp.argmax(logits, axis=-1)
+            return acc + jax.lax.scan(step, carry, shifts)[1].sum()
+        return jax.lax.fori_loop(0, rounds, one_round, jnp.int32(0))
+    return jax.vmap(member)(group.params)
+
+
+ray_tables = jax.jit(features.ray_tables)
+step_inputs = jax.jit(features.from_ray_tables)
+
+
+def member_macs(params) -> int:
+    """Multiply-adds of one step of one map: every 2-D weight is used once a step."""
+    return sum(int(np.prod(x.shape)) for x in jax.tree.leaves(params) if np.ndim(x) == 2)
+
+
+def rollout_costs(kernel, loop, grids, starts, goals, rounds, repeats):
+    """{level: [(rollouts s, LSTM steps alone s) per group]} for ``rounds[level]``
+    iterations at each level, and the full batch's ray tables s."""
+    out = {}
+    for size, count in sorted(rounds.items()):
+        g, s, t = (jnp.asarray(a[:size]) for a in (grids, starts, goals))
+        rays = ray_tables(g)
+        inputs, count = step_inputs(rays, s, t), jnp.int32(count)
+        out[size] = [
+            (best_of(functools.partial(
+                repeated_rollouts, group, g, s, t, rays, count, max_steps=loop.max_it,
+                legal_moves_only=loop.legal_moves_only), repeats),
+             best_of(functools.partial(repeated_lstm_steps, group, inputs, count,
+                                       steps=loop.max_it), max(repeats, LSTM_REPEATS)))
+            for group in kernel.groups]
+    return out, best_of(functools.partial(ray_tables, jnp.asarray(grids)), repeats)
+
+
+@functools.cache
+def _boundary_program(batch, height, width, seg, minimal):
+    """A jitted loop of n do-nothing host callbacks with the loop's operands and results
+    (``minimal``: no maps in, no masks out: what a host that kept them would need), and
+    the list its host side appends to per call."""
+    res = [np.zeros(batch, bool), np.zeros(batch, np.float32),
+           *(np.zeros(batch, np.int32) for _ in range(3)),
+           *(() if minimal else (np.zeros((batch, height, width), bool),) * 2),
+           np.zeros((batch, seg, 2), np.int32), np.zeros(batch, np.int32)]
+    shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in res]
+    called = []
+
+    def host(*_):
+        called.append(1)
+        return res
+
+    def run(grids, cur, nxt, go_on, n):
+        def body(_, acc):
+            # operands that depend on the last answers, as in the loop: not hoisted
+            moved = jnp.where(acc < 0, cur + 1, cur)
+            out = jax.pure_callback(host, shapes, *((moved, nxt, go_on) if minimal
+                                                    else (grids, moved, nxt, go_on)))
+            return acc + sum(jnp.ravel(x)[0].astype(jnp.int32) for x in out)
+        return jax.lax.fori_loop(0, n, body, jnp.int32(0))
+    return jax.jit(run), called
+
+
+def boundary_seconds(grids, starts, goals, seg, calls, minimal, repeats):
+    """Wall seconds of ``calls`` do-nothing callbacks with the loop's shapes."""
+    program, called = _boundary_program(*grids.shape, seg, minimal)
+    args = (jnp.asarray(grids), jnp.asarray(starts), jnp.asarray(goals),
+            jnp.ones(len(grids), bool), jnp.int32(calls))
+    called.clear()
+    with astar.CALLBACK_PROGRAM_LOCK:
+        seconds = best_of(lambda: program(*args), repeats)
+    if len(called) != (repeats + 1) * calls:
+        sys.exit(f"the boundary loop made {len(called)} host calls, not "
+                 f"{(repeats + 1) * calls}: XLA moved them")
+    return seconds
+
+
+# -- The breakdown and the floor --------------------------------------------------------
+
+def breakdown(runs, kernel, loop, repeats) -> dict:
+    """Seconds per part and the counts behind them, summed over ``runs`` [(grids, starts,
+    goals, WpnResult, record)] of one batch size."""
+    seg, batch = wpn.segment_cells(loop.max_it), len(runs[0][1])
+    total = dict.fromkeys(("total", "loop", "device", "host", "search", "final", "calls",
+                           "iterations", "active_steps", "rolled_steps", "active_calls",
+                           "bytes_in", "bytes_out"), 0.0)
+    rounds = {}
+    for g, _, t, res, record in runs:
+        calls = record["calls"]
+        active, levels = iteration_levels(calls, res.iterations, batch, loop)
+        for lv in levels:
+            rounds[lv] = rounds.get(lv, 0) + 1
+        final = functools.partial(astar.plan_batch, g, res.last_waypoint, t, return_masks=True,
+                                  max_path_len=g.shape[-2] * g.shape[-1])
+        part = dict(
+            total=res.seconds, loop=record["loop_s"], device=record["replay_s"],
+            host=sum(c.seconds for c in calls), search=sum(c.search for c in calls),
+            final=best_of(final, repeats),
+            calls=len(calls), iterations=res.iterations,
+            active_steps=sum(active) * loop.max_it, rolled_steps=sum(levels) * loop.max_it,
+            active_calls=sum(c.active for c in calls),
+            bytes_in=sum(c.bytes_in for c in calls), bytes_out=sum(c.bytes_out for c in calls))
+        for key, value in part.items():
+            total[key] += value
+    grids, starts, goals = runs[0][:3]
+    costs, full_rays = rollout_costs(kernel, loop, grids, starts, goals, rounds, repeats)
+    calls = int(total["calls"])
+    # One round of each group at the full batch, per map: the floor runs every active
+    # map's max_it steps of every group at that throughput.
+    per_map = [m / rounds[batch] / batch for _, m in costs[batch]]
+    total.update(
+        boundary=boundary_seconds(grids, starts, goals, seg, calls, False, repeats),
+        minimal=boundary_seconds(grids, starts, goals, seg, calls, True, repeats),
+        rollouts=len(runs) * full_rays + sum(r for lv in costs.values() for r, _ in lv),
+        lstm=sum(m for lv in costs.values() for _, m in lv),
+        floor=sum(per_map) * total["active_steps"] / loop.max_it,
+        flops_per_s=[2 * member_macs(kernel.members[gr.indices[0]].params) * len(gr.indices)
+                     * loop.max_it / t for gr, t in zip(kernel.groups, per_map, strict=True)],
+        runs=len(runs), batch=batch, max_it=loop.max_it,
+        macs=sum(member_macs(m.params) for m in kernel.members),
+        minimal_bytes=(batch * (2 * 8 + 1), batch * (1 + 4 + 12 + 8 * seg + 4)))
+    total["after"] = total["total"] - total["loop"]
+    total["host_effective"] = total["loop"] - total["device"]
+    total["remainder"] = total["device"] - total["rollouts"] - total["boundary"]
+    return total
+
+
+def members_text(kernel) -> str:
+    """Each group: members x (inputs, hidden), from the loaded weights' shapes (the first
+    2-D weights: a hidden-to-gates and an input-to-gates kernel)."""
+    out = []
+    for gr in kernel.groups:
+        shapes = [x.shape for x in jax.tree.leaves(kernel.members[gr.indices[0]].params)
+                  if np.ndim(x) == 2]
+        out.append(f"{len(gr.indices)} x ({shapes[1][0]} in, {shapes[0][0]} hidden)")
+    return " + ".join(out)
+
+
+# -- Cold compile, a fresh process per map size -----------------------------------------
+
+def compile_child(size: int, batches, kernels, options) -> list[dict]:
+    """First and warm wall seconds of each waypoint planner on ``batches`` maps of
+    ``size``, in that order (numba's A* warmed first)."""
+    grids, starts, goals = query_set(size, max(batches))
+    began = time.perf_counter()
+    astar.plan_batch(grids, starts, goals, return_masks=True)  # numba, cached or not
+    numba_s, rows = time.perf_counter() - began, []
+    for batch in batches:
+        row = dict(size=size, batch=batch, levels=wpn.batch_levels(batch), numba_s=numba_s,
+                   planners={})
+        for name in WAYPOINT_PLANNERS:
+            kernel, loop = planners.waypoint_kernel(name, kernels, options)
+            walls = []
+            for _ in range(2):
+                began = time.perf_counter()
+                wpn.plan_batch(kernel, grids[:batch], starts[:batch], goals[:batch],
+                               options=loop, return_paths=False)
+                walls.append(time.perf_counter() - began)
+            row["planners"][name] = walls
+        rows.append(row)
+    return rows
+
+
+def cold_compiles(sizes, batch):
+    """compile_child's rows, one fresh process per map size: ``batch`` maps, and for the
+    first size then one (a level alone)."""
+    rows = []
+    for size in sizes:
+        batches = (batch, 1) if size == sizes[0] else (batch,)
+        with tempfile.TemporaryDirectory(prefix="jax-cache-") as cache:
+            env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+            done = subprocess.run([sys.executable, __file__, "--compile-child", str(size),
+                                   *map(str, batches)], env=env, cwd=ROOT,
+                                  capture_output=True, text=True)
+        if done.returncode:
+            sys.exit(f"compile child {size} failed:\n{done.stderr[-3000:]}")
+        rows += json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"  compiled {size}x{size} in a fresh process", flush=True)
+    return rows
+
+
+# -- Tables -----------------------------------------------------------------------------
+
+def table(title, header, rows):
+    print(f"\n{title}\n\n| " + " | ".join(header) + " |\n|---|" + "---:|" * (len(header) - 1))
+    for row in rows:
+        print("| " + " | ".join(map(str, row)) + " |")
+
+
+def share(key):
+    return lambda p: f"{1e3 * p[key] / p['runs']:.2f} ({100 * p[key] / p['total']:.0f}%)"
+
+
+def per_iteration(p, key):
+    return f"{p[key] / p['max_it'] / p['iterations']:.0f}"
+
+
+BREAKDOWN_ROWS = (
+    ("total (plan_batch's seconds)", share("total")),
+    ("the loop (device, callbacks included)", share("loop")),
+    ("- A* segments on the host: the loop minus its replay", share("host_effective")),
+    ("  - the host function's own time", share("host")),
+    ("    - of which astar.plan_batch", share("search")),
+    ("- the loop, the host's answers replayed (less the replaying)", share("device")),
+    ("  - rollouts (ray tables once; each iteration's level, every member)",
+     share("rollouts")),
+    ("    - of which the LSTM steps alone", share("lstm")),
+    ("  - host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
+    ("  - remainder (loop overhead: masks, trail, gathers, levels)", share("remainder")),
+    ("after the loop (host)", share("after")),
+    ("- final A*", share("final")),
+    ("boundary if only cells crossed (no maps in, no masks out)", share("minimal")),
+    ("floor: the active maps' LSTM steps at full-batch throughput", share("floor")),
+    ("loop iterations", lambda p: f"{p['iterations'] / p['runs']:.1f}"),
+    ("host calls", lambda p: f"{p['calls'] / p['runs']:.1f}"),
+    ("queries A* plans per call, of the batch",
+     lambda p: f"{p['active_calls'] / p['calls']:.1f} of {p['batch']}"),
+    ("maps rolled out per iteration: level / active",
+     lambda p: f"{per_iteration(p, 'rolled_steps')} / {per_iteration(p, 'active_steps')}"),
+    ("MB to the host per call: now / cells only",
+     lambda p: f"{p['bytes_in'] / p['calls'] / 1e6:.3f} / {p['minimal_bytes'][0] / 1e6:.3f}"),
+    ("MB back per call: now / cells only",
+     lambda p: f"{p['bytes_out'] / p['calls'] / 1e6:.3f} / {p['minimal_bytes'][1] / 1e6:.3f}"),
+)
+
+
+def floor_row(key, p, kernel, ref):
+    queries = p["runs"] * p["batch"]
+    floor, took = p["floor"] / queries, p["total"] / queries
+    return (key, members_text(kernel), f"{p['macs']:,}",
+            f"{p['active_steps'] / queries:.0f} / {p['rolled_steps'] / queries:.0f}",
+            f"{2 * p['macs'] * p['active_steps'] / queries / 1e6:.2f}",
+            ", ".join(f"{f / 1e9:.2f}" for f in p["flops_per_s"]), f"{1e3 * floor:.3f}",
+            f"{1e3 * took:.3f}", f"{took / floor:.1f}", f"{took / ref:.1f}",
+            f"{floor / ref:.1f}")
+
+
+# -- The run ----------------------------------------------------------------------------
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--maps", type=int, default=1500)
+    ap.add_argument("--latency-queries", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--compile-sizes", type=int, nargs="+", default=[64, 28],
+                    help="map sizes to compile cold (the first also at batch 1)")
+    ap.add_argument("--no-compile", action="store_true", help="skip the cold compiles")
+    ap.add_argument("--compile-child", type=int, nargs="+", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    began = time.perf_counter()
+    options = config.load_config("mixed64").eval
+    kernels, _ = checkpoint.load_kernels(checkpoint.WEIGHTS_DIR / "mixed64")
+    install_probes()
+    if args.compile_child:
+        size, *batches = args.compile_child
+        print(json.dumps(compile_child(size, batches, kernels, options)))
+        return
+    built = {name: planners.waypoint_kernel(name, kernels, options)
+             for name in WAYPOINT_PLANNERS}
+    grids, starts, goals = query_set(SIZE, args.maps)
+    n, half, k = len(grids), len(grids) // 2, args.latency_queries // 2
+    print(f"{n} dev maps {SIZE}x{SIZE}, load {os.getloadavg()[0]:.1f}; "
+          + "; ".join(f"{name}: {members_text(kn)}, {lp}" for name, (kn, lp) in built.items()),
+          flush=True)
+
+    # 1. amortized, 2. latency (the planners' seconds, and the wall time of a call)
+    amortized, latency, batch_runs, lat_runs = {}, {}, {}, {}
+    queries = [*range(k), *range(half, half + k)]
+    for name in ("A*", "GBFS"):
+        planner = planners.get_planner(name)
+        amortized[name] = min(planner(grids, starts, goals).seconds
+                              for _ in range(args.repeats + 1))
+        latency[name] = np.mean([search_latency(planner, grids[i:i + 1], starts[i:i + 1],
+                                                goals[i:i + 1], args.repeats)
+                                 for i in queries], axis=0)
+    for name, (kernel, loop) in built.items():
+        res, record, _ = run_wpn(kernel, loop, grids, starts, goals, args.repeats)
+        amortized[name], batch_runs[name] = res.seconds, [(grids, starts, goals, res, record)]
+        lat_runs[name], walls = [], []
+        for i in queries:
+            q = (grids[i:i + 1], starts[i:i + 1], goals[i:i + 1])
+            res, record, wall = run_wpn(kernel, loop, *q, args.repeats)
+            lat_runs[name].append((*q, res, record))
+            walls.append(wall)
+        latency[name] = (np.mean([r[3].seconds for r in lat_runs[name]]), np.mean(walls))
+        print(f"  {name}: timed ({time.perf_counter() - began:.0f} s)", flush=True)
+    ref, ref_lat = amortized["A*"] / n, latency["A*"]
+    table(f"1. Amortized ({n} queries in one batch, warm, best of {args.repeats}):",
+          ("planner", "ms / query", "x A*"),
+          [(name, f"{1e3 * s / n:.3f}", f"{s / n / ref:.1f}") for name, s in amortized.items()])
+    table(f"2. Latency (one query alone, batch 1, warm, best of {args.repeats}; mean over "
+          f"{len(queries)} queries, half uniform half house):",
+          ("planner", "ms / query", "x A*", "wall ms / call", "x A*"),
+          [(name, f"{1e3 * s:.2f}", f"{s / ref_lat[0]:.1f}", f"{1e3 * w:.2f}",
+            f"{w / ref_lat[1]:.1f}") for name, (s, w) in latency.items()])
+
+    # 3. breakdown, 4. floor
+    parts = {}
+    for name, (kernel, loop) in built.items():
+        parts[f"{name}, batch"] = breakdown(batch_runs[name], kernel, loop, args.repeats)
+        parts[f"{name}, 1 query"] = breakdown(lat_runs[name], kernel, loop, args.repeats)
+        print(f"  {name}: broken down ({time.perf_counter() - began:.0f} s)", flush=True)
+    table("3. Where the time goes (ms per call: a batch, or one query's mean; % of the "
+          "total; wall-clock subtraction):", ("part", *parts),
+          [(label, *map(fmt, parts.values())) for label, fmt in BREAKDOWN_ROWS])
+    table("4. The compute floor (LSTM map-steps: each active map's max_it steps per "
+          "iteration, every member; level: with the padding to the batch level):",
+          ("planner", "members (inputs, hidden)", "MACs per map-step",
+           "map-steps per query: active / level", "MFLOP per query", "XLA GFLOP/s per group",
+           "floor ms / query", "ms / query", "x floor", "x A*", "floor x A*"),
+          [floor_row(key, p, built[key.split(",")[0]][0], ref if p["batch"] > 1
+                     else ref_lat[0]) for key, p in parts.items()])
+    if not args.no_compile:
+        table("5. Cold compile (a fresh process per map size, empty JAX_COMPILATION_CACHE_DIR;"
+              " compile = first call - warm call, wall s):",
+              ("map", "batch", "levels", "numba A* first call", "planner", "first call",
+               "warm call", "compile"),
+              [(f"{r['size']}x{r['size']}", r["batch"], ", ".join(map(str, r["levels"])),
+                f"{r['numba_s']:.2f}", name, f"{first:.2f}", f"{warm:.3f}",
+                f"{first - warm:.2f}")
+               for r in cold_compiles(args.compile_sizes, n)
+               for name, (first, warm) in r["planners"].items()])
+    print(f"\n({time.perf_counter() - began:.0f} s in all)")
+
+
+if __name__ == "__main__":
+    main()
