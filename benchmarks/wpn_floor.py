@@ -11,22 +11,22 @@ Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds th
 ``eval.wpn_kernel_max_it``), run by ``wpn.plan_batch(..., return_paths=False)`` as
 ``wpn.make_planner`` runs them. Times are also given as multiples of A*'s in this run.
 
-1. Amortized ms per query: one batch of all maps, warm, best of ``--repeats``.
+1. Amortized ms per query: one batch of all maps, warm, the best of ``--repeats`` rounds.
 2. Latency: the first ``--latency-queries`` / 2 uniform and house maps, each alone (batch
-   1, warm, best of ``--repeats``): mean ms per query, and the mean wall time of a call.
+   1, warm, best of ``--repeats`` rounds): mean ms per query, and mean wall ms per call.
 3. Where a waypoint planner's time goes, by wall-clock subtraction (no profiler), with
    wrappers installed in this process only: of ``wpn.plan``'s jitted loop (timed to its
    end) and of the host side of ``astar.plan_callback`` (each call's seconds, its
-   ``plan_batch``'s, its active queries, the bytes it gets and gives back). The loop is
-   rerun with the host's recorded answers replayed: the same course without the host's
-   work; the A* segments cost the difference. The rollouts are rerun alone: each
-   iteration's batch level (``wpn.batch_levels`` of its active maps, read from the
-   callback's active flags) for ``max_it`` steps of every member group
-   (``rollout.rollout_body``, one program per level, the ray tables built once as in the
-   loop). The host boundary: as many do-nothing ``jax.pure_callback`` calls with the same
-   operands and results; also with only the cells crossing (no maps in, no masks out).
-   Remainder = replayed loop - rollouts - boundary. After the loop: the final A*
-   (``astar.plan_batch`` as ``wpn.plan_batch`` calls it), then the joining and copies.
+   ``plan_batch``'s, its active queries, the bytes it gets and gives back). Each round is
+   back to back: the call, then each part alone: the rollouts (each iteration's batch
+   level, ``wpn.batch_levels`` of its active maps as read from the callback's active
+   flags, ``max_it`` steps of every member group by ``rollout.rollout_body``, the ray
+   tables built once as in the loop), their LSTM steps alone, the host boundary (as many
+   do-nothing ``jax.pure_callback`` calls with the same operands and results; also with
+   only the cells crossing: no maps in, no masks out) and the final A*
+   (``astar.plan_batch`` as ``wpn.plan_batch`` calls it). The round with the fastest
+   call is shown. Remainder = loop - rollouts - host function - boundary; after the
+   loop: the final A*, the joining and the copies.
 4. The floor: LSTM map-steps per query (each active map's ``max_it`` steps per iteration,
    every member) x multiply-adds per step (the 2-D weights of each member, read from the
    loaded kernels: its LSTM cells and head; the features have no matmul) at this
@@ -35,8 +35,8 @@ Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds th
    varying per step so that nothing is hoisted; best of 7 calls).
 5. Cold compile of the waypoint loop per map shape and batch (and so its levels): first
    call minus warm call, in a fresh process per map size with an empty
-   JAX_COMPILATION_CACHE_DIR (numba's A* warmed first): ``--maps`` maps, and for the first
-   size then one map (a single level).
+   JAX_COMPILATION_CACHE_DIR (numba's A* warmed first): the first size at ``--maps``
+   maps then one map (a single level), the others at one map.
 """
 
 from __future__ import annotations
@@ -85,43 +85,16 @@ class HostCall(NamedTuple):
 
 
 class Probe:
-    """What the waypoint-planner calls since ``reset`` did. ``mode`` "record" keeps the
-    host's answers, "replay" gives them back in order instead of searching: the same
-    loop, control flow and all, without the host's work."""
+    """What the waypoint-planner calls since ``reset`` did."""
 
     def __init__(self):
-        self.mode, self.tape = None, []
         self.reset()
 
     def reset(self):
-        self.calls, self.loop_s, self.search_s, self.cursor = [], 0.0, 0.0, 0
+        self.calls, self.loop_s, self.search_s = [], 0.0, 0.0
 
 
 PROBE = Probe()
-
-
-def _pack(out):
-    """An answer of the host, its (B, H, W) masks and (B, L, 2) paths cut to the rows that
-    differ from an idle query's (False, -1)."""
-    fields = []
-    for x in map(np.asarray, out):
-        idle = False if x.dtype == bool else -1
-        rows = np.flatnonzero((x != idle).reshape(len(x), -1).any(axis=1)) if x.ndim == 3 \
-            else None
-        fields.append(x.copy() if rows is None else (x.shape, x.dtype, idle, rows, x[rows]))
-    return type(out), fields
-
-
-def _unpack(packed):
-    kind, fields = packed
-    out = []
-    for field in fields:
-        if isinstance(field, tuple):
-            shape, dtype, idle, rows, values = field
-            field = np.full(shape, idle, dtype)
-            field[rows] = values
-        out.append(field)
-    return kind(*out)
 
 
 class _TimedLoop:
@@ -158,31 +131,27 @@ def install_probes() -> None:
 
     def timed_host(*args, **kwargs):
         began, searched = time.perf_counter(), PROBE.search_s
-        if PROBE.mode == "replay":
-            out, PROBE.cursor = _unpack(PROBE.tape[PROBE.cursor]), PROBE.cursor + 1
-        else:
-            out = host(*args, **kwargs)
+        out = host(*args, **kwargs)
         PROBE.calls.append(HostCall(
             time.perf_counter() - began, PROBE.search_s - searched,
             int(np.count_nonzero(args[3])), sum(np.asarray(a).nbytes for a in args),
             sum(np.asarray(x).nbytes for x in out)))
-        if PROBE.mode == "record":
-            PROBE.tape.append(_pack(out))
         return out
 
     wpn_plan._loop = _TimedLoop(wpn_plan._loop)
     astar_callback._callback_host, astar_callback.plan_batch = timed_host, timed_search
 
 
+def seconds_of(fn) -> float:
+    began = time.perf_counter()
+    jax.block_until_ready(fn())
+    return time.perf_counter() - began
+
+
 def best_of(fn, repeats: int) -> float:
     """Best wall seconds of ``fn()`` (run once first, untimed: compiling)."""
     jax.block_until_ready(fn())
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - began)
-    return min(times)
+    return min(seconds_of(fn) for _ in range(repeats))
 
 
 def search_latency(planner, grids, starts, goals, repeats):
@@ -192,35 +161,6 @@ def search_latency(planner, grids, starts, goals, repeats):
         began = time.perf_counter()
         runs.append((planner(grids, starts, goals).seconds, time.perf_counter() - began))
     return min(s for s, _ in runs[1:]), min(w for _, w in runs[1:])
-
-
-def run_wpn(kernel, loop, grids, starts, goals, repeats):
-    """(best WpnResult, its probe record, its wall seconds) of ``repeats`` calls after a
-    warm-up that records the host's answers; after each call the same one with them
-    replayed: the record's ``replay_s`` is the best such loop less the replaying."""
-    def call(mode):
-        PROBE.reset()
-        PROBE.mode = mode
-        began = time.perf_counter()
-        res = wpn.plan_batch(kernel, grids, starts, goals, options=loop, return_paths=False)
-        return res, time.perf_counter() - began
-
-    best, replays, PROBE.tape = None, [], []
-    try:
-        call("record")
-        for _ in range(repeats):
-            res, wall = call(None)
-            if best is None or res.seconds < best[0].seconds:
-                best = (res, dict(calls=PROBE.calls, loop_s=PROBE.loop_s), wall)
-            again, _ = call("replay")
-            if again.iterations != res.iterations or not np.array_equal(again.expanded,
-                                                                        res.expanded):
-                sys.exit("the replayed loop took another course: the replay is broken")
-            replays.append(PROBE.loop_s - sum(c.seconds for c in PROBE.calls))
-    finally:
-        PROBE.mode, PROBE.tape = None, []
-    best[1]["replay_s"] = min(replays)
-    return best
 
 
 def iteration_levels(calls, iterations, batch, loop):
@@ -282,24 +222,6 @@ def member_macs(params) -> int:
     return sum(int(np.prod(x.shape)) for x in jax.tree.leaves(params) if np.ndim(x) == 2)
 
 
-def rollout_costs(kernel, loop, grids, starts, goals, rounds, repeats):
-    """{level: [(rollouts s, LSTM steps alone s) per group]} for ``rounds[level]``
-    iterations at each level, and the full batch's ray tables s."""
-    out = {}
-    for size, count in sorted(rounds.items()):
-        g, s, t = (jnp.asarray(a[:size]) for a in (grids, starts, goals))
-        rays = ray_tables(g)
-        inputs, count = step_inputs(rays, s, t), jnp.int32(count)
-        out[size] = [
-            (best_of(functools.partial(
-                repeated_rollouts, group, g, s, t, rays, count, max_steps=loop.max_it,
-                legal_moves_only=loop.legal_moves_only), repeats),
-             best_of(functools.partial(repeated_lstm_steps, group, inputs, count,
-                                       steps=loop.max_it), max(repeats, LSTM_REPEATS)))
-            for group in kernel.groups]
-    return out, best_of(functools.partial(ray_tables, jnp.asarray(grids)), repeats)
-
-
 @functools.cache
 def _boundary_program(batch, height, width, seg, minimal):
     """A jitted loop of n do-nothing host callbacks with the loop's operands and results
@@ -327,67 +249,110 @@ def _boundary_program(batch, height, width, seg, minimal):
     return jax.jit(run), called
 
 
-def boundary_seconds(grids, starts, goals, seg, calls, minimal, repeats):
-    """Wall seconds of ``calls`` do-nothing callbacks with the loop's shapes."""
+def boundary_calls(grids, starts, goals, seg, calls, minimal):
+    """``calls`` do-nothing callbacks with the loop's shapes."""
     program, called = _boundary_program(*grids.shape, seg, minimal)
-    args = (jnp.asarray(grids), jnp.asarray(starts), jnp.asarray(goals),
-            jnp.ones(len(grids), bool), jnp.int32(calls))
-    called.clear()
+    before = len(called)
     with astar.CALLBACK_PROGRAM_LOCK:
-        seconds = best_of(lambda: program(*args), repeats)
-    if len(called) != (repeats + 1) * calls:
-        sys.exit(f"the boundary loop made {len(called)} host calls, not "
-                 f"{(repeats + 1) * calls}: XLA moved them")
-    return seconds
+        jax.block_until_ready(program(grids, starts, goals, jnp.ones(len(grids), bool),
+                                      jnp.int32(calls)))
+    if len(called) - before != calls:
+        sys.exit(f"the boundary loop made {len(called) - before} host calls, not {calls}: "
+                 "XLA moved them")
+
+
+def part_programs(kernel, loop, grids, starts, goals, res, calls, levels) -> dict:
+    """{part: a zero-argument call of it alone} for one run of the loop (``levels``: its
+    iterations' batch levels, ``calls`` its host calls, ``res`` its result)."""
+    seg = wpn.segment_cells(loop.max_it)
+    g, s, t = (jnp.asarray(a) for a in (grids, starts, goals))
+    parts = {"rays": functools.partial(ray_tables, g)}
+    for size in sorted(set(levels)):
+        rays, count = ray_tables(g[:size]), jnp.int32(levels.count(size))
+        inputs = step_inputs(rays, s[:size], t[:size])
+        for i, group in enumerate(kernel.groups):
+            parts[f"rollouts {size} {i}"] = functools.partial(
+                repeated_rollouts, group, g[:size], s[:size], t[:size], rays, count,
+                max_steps=loop.max_it, legal_moves_only=loop.legal_moves_only)
+            parts[f"lstm {size} {i}"] = functools.partial(repeated_lstm_steps, group, inputs,
+                                                          count, steps=loop.max_it)
+    for minimal in (False, True):
+        parts["minimal" if minimal else "boundary"] = functools.partial(
+            boundary_calls, g, s, t, seg, calls, minimal)
+    parts["final"] = functools.partial(astar.plan_batch, grids, res.last_waypoint, goals,
+                                       return_masks=True,
+                                       max_path_len=grids.shape[-2] * grids.shape[-1])
+    return parts
+
+
+def measure(kernel, loop, grids, starts, goals, repeats) -> dict:
+    """One batch of queries: the fastest of ``repeats`` rounds after a warm-up call, each
+    round back to back: the call (probed), then every part alone (``part_programs``)."""
+    def call():
+        PROBE.reset()
+        began = time.perf_counter()
+        res = wpn.plan_batch(kernel, grids, starts, goals, options=loop, return_paths=False)
+        return res, time.perf_counter() - began
+
+    first, _ = call()
+    active, levels = iteration_levels(PROBE.calls, first.iterations, len(starts), loop)
+    parts = part_programs(kernel, loop, grids, starts, goals, first, len(PROBE.calls), levels)
+    for fn in parts.values():
+        jax.block_until_ready(fn())  # compiling
+    best = None
+    for _ in range(repeats):
+        res, wall = call()
+        run = dict(res=res, wall=wall, calls=PROBE.calls, loop=PROBE.loop_s,
+                   parts={name: seconds_of(fn) for name, fn in parts.items()})
+        if best is None or res.seconds < best["res"].seconds:
+            best = run
+    return dict(best, active=active, levels=levels, query=(grids, starts, goals))
+
+
+def lstm_seconds_per_map(kernel, loop, grids, starts, goals) -> list[float]:
+    """Seconds of one map's ``max_it`` LSTM steps per group at this batch: the best of
+    LSTM_REPEATS calls (enough rounds in a call to outlast its dispatch)."""
+    n, rounds = len(starts), max(1, 100 // len(starts))
+    g, s, t = (jnp.asarray(a) for a in (grids, starts, goals))
+    inputs = step_inputs(ray_tables(g), s, t)
+    return [best_of(functools.partial(repeated_lstm_steps, group, inputs, jnp.int32(rounds),
+                                      steps=loop.max_it), LSTM_REPEATS) / rounds / n
+            for group in kernel.groups]
 
 
 # -- The breakdown and the floor --------------------------------------------------------
 
-def breakdown(runs, kernel, loop, repeats) -> dict:
-    """Seconds per part and the counts behind them, summed over ``runs`` [(grids, starts,
-    goals, WpnResult, record)] of one batch size."""
-    seg, batch = wpn.segment_cells(loop.max_it), len(runs[0][1])
-    total = dict.fromkeys(("total", "loop", "device", "host", "search", "final", "calls",
-                           "iterations", "active_steps", "rolled_steps", "active_calls",
-                           "bytes_in", "bytes_out"), 0.0)
-    rounds = {}
-    for g, _, t, res, record in runs:
-        calls = record["calls"]
-        active, levels = iteration_levels(calls, res.iterations, batch, loop)
-        for lv in levels:
-            rounds[lv] = rounds.get(lv, 0) + 1
-        final = functools.partial(astar.plan_batch, g, res.last_waypoint, t, return_masks=True,
-                                  max_path_len=g.shape[-2] * g.shape[-1])
-        part = dict(
-            total=res.seconds, loop=record["loop_s"], device=record["replay_s"],
-            host=sum(c.seconds for c in calls), search=sum(c.search for c in calls),
-            final=best_of(final, repeats),
-            calls=len(calls), iterations=res.iterations,
-            active_steps=sum(active) * loop.max_it, rolled_steps=sum(levels) * loop.max_it,
-            active_calls=sum(c.active for c in calls),
-            bytes_in=sum(c.bytes_in for c in calls), bytes_out=sum(c.bytes_out for c in calls))
-        for key, value in part.items():
-            total[key] += value
-    grids, starts, goals = runs[0][:3]
-    costs, full_rays = rollout_costs(kernel, loop, grids, starts, goals, rounds, repeats)
-    calls = int(total["calls"])
-    # One round of each group at the full batch, per map: the floor runs every active
-    # map's max_it steps of every group at that throughput.
-    per_map = [m / rounds[batch] / batch for _, m in costs[batch]]
+def breakdown(runs, kernel, loop) -> dict:
+    """Seconds per part and the counts behind them, summed over ``runs`` (``measure``'s,
+    of one batch size), and the floor."""
+    grids, starts, goals = runs[0]["query"]
+    batch, seg = len(starts), wpn.segment_cells(loop.max_it)
+    per_map = lstm_seconds_per_map(kernel, loop, grids, starts, goals)
+    total = {}
+    for run in runs:
+        res, calls, parts = run["res"], run["calls"], run["parts"]
+        for key, value in dict(
+                total=res.seconds, loop=run["loop"],
+                host=sum(c.seconds for c in calls), search=sum(c.search for c in calls),
+                final=parts["final"], boundary=parts["boundary"], minimal=parts["minimal"],
+                rollouts=parts["rays"] + sum(v for k, v in parts.items()
+                                             if k.startswith("rollouts")),
+                lstm=sum(v for k, v in parts.items() if k.startswith("lstm")),
+                floor=sum(per_map) * sum(run["active"]), calls=len(calls),
+                iterations=res.iterations, active_steps=sum(run["active"]) * loop.max_it,
+                rolled_steps=sum(run["levels"]) * loop.max_it,
+                active_calls=sum(c.active for c in calls),
+                bytes_in=sum(c.bytes_in for c in calls),
+                bytes_out=sum(c.bytes_out for c in calls)).items():
+            total[key] = total.get(key, 0.0) + value
     total.update(
-        boundary=boundary_seconds(grids, starts, goals, seg, calls, False, repeats),
-        minimal=boundary_seconds(grids, starts, goals, seg, calls, True, repeats),
-        rollouts=len(runs) * full_rays + sum(r for lv in costs.values() for r, _ in lv),
-        lstm=sum(m for lv in costs.values() for _, m in lv),
-        floor=sum(per_map) * total["active_steps"] / loop.max_it,
+        after=total["total"] - total["loop"],
+        remainder=total["loop"] - total["host"] - total["rollouts"] - total["boundary"],
         flops_per_s=[2 * member_macs(kernel.members[gr.indices[0]].params) * len(gr.indices)
                      * loop.max_it / t for gr, t in zip(kernel.groups, per_map, strict=True)],
         runs=len(runs), batch=batch, max_it=loop.max_it,
         macs=sum(member_macs(m.params) for m in kernel.members),
         minimal_bytes=(batch * (2 * 8 + 1), batch * (1 + 4 + 12 + 8 * seg + 4)))
-    total["after"] = total["total"] - total["loop"]
-    total["host_effective"] = total["loop"] - total["device"]
-    total["remainder"] = total["device"] - total["rollouts"] - total["boundary"]
     return total
 
 
@@ -428,11 +393,12 @@ def compile_child(size: int, batches, kernels, options) -> list[dict]:
 
 
 def cold_compiles(sizes, batch):
-    """compile_child's rows, one fresh process per map size: ``batch`` maps, and for the
-    first size then one (a level alone)."""
+    """compile_child's rows, one fresh process per map size: the first size at ``batch``
+    maps, then at one (a level alone, as ``eval.py --quick``'s small sets); the others at
+    one."""
     rows = []
     for size in sizes:
-        batches = (batch, 1) if size == sizes[0] else (batch,)
+        batches = (batch, 1) if size == sizes[0] else (1,)
         with tempfile.TemporaryDirectory(prefix="jax-cache-") as cache:
             env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
             done = subprocess.run([sys.executable, __file__, "--compile-child", str(size),
@@ -464,15 +430,12 @@ def per_iteration(p, key):
 BREAKDOWN_ROWS = (
     ("total (plan_batch's seconds)", share("total")),
     ("the loop (device, callbacks included)", share("loop")),
-    ("- A* segments on the host: the loop minus its replay", share("host_effective")),
-    ("  - the host function's own time", share("host")),
-    ("    - of which astar.plan_batch", share("search")),
-    ("- the loop, the host's answers replayed (less the replaying)", share("device")),
-    ("  - rollouts (ray tables once; each iteration's level, every member)",
-     share("rollouts")),
-    ("    - of which the LSTM steps alone", share("lstm")),
-    ("  - host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
-    ("  - remainder (loop overhead: masks, trail, gathers, levels)", share("remainder")),
+    ("- rollouts (ray tables once; each iteration's level, every member)", share("rollouts")),
+    ("  - of which the LSTM steps alone", share("lstm")),
+    ("- A* segments: the host function", share("host")),
+    ("  - of which astar.plan_batch", share("search")),
+    ("- host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
+    ("- remainder (loop overhead: masks, trail, gathers, levels)", share("remainder")),
     ("after the loop (host)", share("after")),
     ("- final A*", share("final")),
     ("boundary if only cells crossed (no maps in, no masks out)", share("minimal")),
@@ -509,7 +472,7 @@ def main():
     ap.add_argument("--latency-queries", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--compile-sizes", type=int, nargs="+", default=[64, 28],
-                    help="map sizes to compile cold (the first also at batch 1)")
+                    help="map sizes to compile cold (the first also at --maps maps)")
     ap.add_argument("--no-compile", action="store_true", help="skip the cold compiles")
     ap.add_argument("--compile-child", type=int, nargs="+", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -540,15 +503,12 @@ def main():
                                                 goals[i:i + 1], args.repeats)
                                  for i in queries], axis=0)
     for name, (kernel, loop) in built.items():
-        res, record, _ = run_wpn(kernel, loop, grids, starts, goals, args.repeats)
-        amortized[name], batch_runs[name] = res.seconds, [(grids, starts, goals, res, record)]
-        lat_runs[name], walls = [], []
-        for i in queries:
-            q = (grids[i:i + 1], starts[i:i + 1], goals[i:i + 1])
-            res, record, wall = run_wpn(kernel, loop, *q, args.repeats)
-            lat_runs[name].append((*q, res, record))
-            walls.append(wall)
-        latency[name] = (np.mean([r[3].seconds for r in lat_runs[name]]), np.mean(walls))
+        runs = [measure(kernel, loop, grids, starts, goals, args.repeats)]
+        batch_runs[name], amortized[name] = runs, runs[0]["res"].seconds
+        lat_runs[name] = [measure(kernel, loop, grids[i:i + 1], starts[i:i + 1],
+                                  goals[i:i + 1], args.repeats) for i in queries]
+        latency[name] = (np.mean([r["res"].seconds for r in lat_runs[name]]),
+                         np.mean([r["wall"] for r in lat_runs[name]]))
         print(f"  {name}: timed ({time.perf_counter() - began:.0f} s)", flush=True)
     ref, ref_lat = amortized["A*"] / n, latency["A*"]
     table(f"1. Amortized ({n} queries in one batch, warm, best of {args.repeats}):",
@@ -563,8 +523,8 @@ def main():
     # 3. breakdown, 4. floor
     parts = {}
     for name, (kernel, loop) in built.items():
-        parts[f"{name}, batch"] = breakdown(batch_runs[name], kernel, loop, args.repeats)
-        parts[f"{name}, 1 query"] = breakdown(lat_runs[name], kernel, loop, args.repeats)
+        parts[f"{name}, batch"] = breakdown(batch_runs[name], kernel, loop)
+        parts[f"{name}, 1 query"] = breakdown(lat_runs[name], kernel, loop)
         print(f"  {name}: broken down ({time.perf_counter() - began:.0f} s)", flush=True)
     table("3. Where the time goes (ms per call: a batch, or one query's mean; % of the "
           "total; wall-clock subtraction):", ("part", *parts),
