@@ -4,6 +4,7 @@
     python eval.py --config house64 --suite generalized --out results/house64
     python eval.py --config house64 --workers 2          # on a 2-process Dask LocalCluster
     python eval.py --config house64 --workers 1 --threads-per-worker 2
+    python eval.py --config house64 --workers 2 --pin-cores   # each worker on its own core
     python eval.py --config house64 --scheduler tcp://HOST:8786 --resume
     python eval.py --config mixed64 --suite generalized --report RESULTS.md
 
@@ -99,6 +100,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                              "(default :8787), or the --scheduler's link logged")
     parser.add_argument("--threads-per-worker", type=int, default=1,
                         help="threads of each --workers process (default 1)")
+    parser.add_argument("--pin-cores", action="store_true",
+                        help="pin each --workers process to a core of its own, round-robin "
+                             "over this process's cores (Linux)")
     parser.add_argument("--resume", action="store_true",
                         help="reuse the finished shards in OUT/shards (of the same run)")
     parser.add_argument("--report", type=Path, default=None,
@@ -255,6 +259,8 @@ def main(argv: list[str]) -> int:
             raise ValueError(f"--workers must be at least 1, got {args.workers}")
         if args.threads_per_worker != 1 and args.workers is None:
             raise ValueError("--threads-per-worker is for the processes of --workers N")
+        if args.pin_cores and args.workers is None:
+            raise ValueError("--pin-cores is for the processes of --workers N")
         if args.dashboard is not None and args.workers is None and args.scheduler is None \
                 and args.scheduler_file is None:
             raise ValueError("--dashboard is for a Dask cluster: --workers N or --scheduler")
@@ -300,7 +306,7 @@ def main(argv: list[str]) -> int:
                       and args.scheduler_file is None else
                       stack.enter_context(distributed.connect(
                           args.scheduler, args.workers, args.threads_per_worker,
-                          args.dashboard, args.scheduler_file)))
+                          args.dashboard, args.scheduler_file, pin_cores=args.pin_cores)))
             result = distributed.evaluate(run, client=client, store=store,
                                           figures_dir=out / "figures",
                                           progress=cli.progress_wanted(args))
@@ -318,6 +324,7 @@ def main(argv: list[str]) -> int:
         return interrupts.exit_status(stop)
     seconds = time.perf_counter() - began
     threads = f" of {args.threads_per_worker} threads" if args.threads_per_worker > 1 else ""
+    threads += ", each pinned to one core" if args.pin_cores else ""
     where = (f"{args.workers} LocalCluster workers{threads}" if args.workers else
              f"the Dask scheduler at {args.scheduler}" if args.scheduler else
              f"the Dask scheduler of {args.scheduler_file}" if args.scheduler_file else

@@ -303,3 +303,43 @@ def test_a_sets_time_comes_from_its_warm_shards():
     assert distributed.gather._set_seconds(specs, parts) == pytest.approx(1.5 / 150 * 250)
     # No warm shard (a one-shard set, or shards stored before "warm" existed): all of it.
     assert distributed.gather._set_seconds(specs, [{"seconds": 2.0}] * 3) == 6.0
+
+
+
+def _threads_cores() -> set[frozenset]:
+    """The cores of every thread of this process (run on a worker)."""
+    return {frozenset(os.sched_getaffinity(int(tid))) for tid in os.listdir("/proc/self/task")}
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning is Linux's")
+def test_workers_pinned_one_core_each_give_the_local_rows_bit_for_bit(local_rows, tmp_path):
+    import wpn_jax
+
+    run = _run(suites=("generalized",))  # its rows are local_rows' of that suite
+    local = [r for r in local_rows if r["suite"] == "generalized"]
+    cores = sorted(os.sched_getaffinity(0))
+    store = distributed.ShardStore(tmp_path / "shards", run, resume=False)
+    with distributed.connect(workers=2, pin_cores=True) as client:
+        names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
+        pinned = client.run(os.sched_getaffinity, 0)
+        # Round-robin over this process's cores, by worker number; every thread of the
+        # process, not just the one asked, and XLA's pool keeps the callback's 2 threads.
+        assert pinned == {a: {cores[n % len(cores)]} for a, n in names.items()}
+        assert client.run(_threads_cores) == {a: {frozenset(c)} for a, c in pinned.items()}
+        assert set(client.run(wpn_jax.xla_cpu_threads).values()) == {2}
+        spread = distributed.evaluate(run, client=client, store=store, progress=False)
+    assert _without_times(spread.rows) == _without_times(local)
+    assert {r["planner"] for r in local} == set(PLANNERS)
+    # Each stored shard says where and when it ran, on one of the two workers.
+    timings = [json.loads(f.read_text())["result"]["timing"]
+               for f in (tmp_path / "shards").glob("*_*.json")]
+    assert len(timings) == len(distributed.plan_shards(run))
+    assert all(t["process_began"] <= t["began"] <= t["ended"] for t in timings)
+    assert 1 <= len({t["process"] for t in timings}) <= 2
+
+
+def test_pinning_is_refused_for_a_scheduler_s_workers():
+    with pytest.raises(distributed.DistributedError, match="--pin-cores is for the "
+                                                           "LocalCluster"):
+        with distributed.connect("tcp://127.0.0.1:1", pin_cores=True):
+            pass

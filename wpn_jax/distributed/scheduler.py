@@ -4,9 +4,14 @@ hands a worker more shards of the programs it has compiled (:class:`ShardQueue`)
 
 from __future__ import annotations
 
+import collections
 import contextlib
+import functools
 import logging
+import os
+import socket
 import sys
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -30,8 +35,9 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
     """Every shard of ``run`` (from ``store`` where finished; else computed in this process,
     or on the Dask ``client``'s workers), gathered into one row per (suite, set, planner),
     and a figure per set in ``figures_dir`` when given. ``compute`` computes a shard
-    (default :func:`compute_shard`; the tests wrap it to kill a worker mid-shard)."""
-    compute = compute_shard if compute is None else compute
+    (default :func:`compute_shard`; the tests wrap it to kill a worker mid-shard). Each
+    shard's result records where and when it ran (:func:`timed_shard`)."""
+    compute = functools.partial(timed_shard, compute_shard if compute is None else compute)
     specs = plan_shards(run)
     results, loaded = {}, []
     if store is not None:
@@ -62,6 +68,23 @@ def evaluate(run: RunSpec, *, client=None, store: ShardStore | None = None,
     computed = [spec.shard_id for spec in todo]
     rows, outcomes = gather_rows(run, specs, results, figures_dir, client, owners)
     return Evaluation(rows, computed, loaded, missing(run), outcomes)
+
+
+def timed_shard(compute: Callable[[ShardSpec], dict], spec: ShardSpec) -> dict:
+    """``compute(spec)`` with ``timing``: when it began and ended (Unix s), the CPU
+    seconds of the whole process meanwhile (XLA's threads too), the process (host:pid)
+    and when it started. Beside the planner's own ``seconds`` (compiling excluded), they
+    give a shard's compiling, the workers' start and the gaps between shards
+    (benchmarks/eval_workers.py --pinned, benchmarks/cluster_model.py); the rows do not
+    read them."""
+    import psutil  # a dependency of Dask's
+
+    began, cpu = time.time(), time.process_time()
+    result = compute(spec)
+    timing = {"began": began, "ended": time.time(), "cpu_s": time.process_time() - cpu,
+              "process": f"{socket.gethostname()}:{os.getpid()}",
+              "process_began": psutil.Process().create_time()}
+    return {**result, "timing": timing}
 
 
 class ShardQueue:
@@ -132,19 +155,22 @@ def _run_on_client(client, todo: list[ShardSpec], compute: Callable, finished: C
         running.add(future)
 
     def feed() -> None:
-        workers = client.scheduler_info().get("workers", {})
+        # nthreads(): every worker's thread count alone (scheduler_info() carries each
+        # worker's metrics, and some Dask releases cap its list): once per finished shard.
+        workers = client.nthreads()
         if not workers:  # none yet (SLURM jobs queued, say): Dask places them as they come
             while len(queue):
                 submit(("", 0))
             return
         # A worker runs its tasks in the order they came: hand its threads one shard each
         # in turn, so that its threads start on different programs.
-        threads = [(w, t) for w, info in workers.items() for t in range(info.get("nthreads", 1))]
+        threads = [(w, t) for w, count in workers.items() for t in range(count)]
+        held = collections.Counter(thread for _, thread in in_flight.values())
         for _ in range(IN_FLIGHT_PER_THREAD):
             for thread in threads:
-                held = [t for _, t in in_flight.values()].count(thread)
-                if held < IN_FLIGHT_PER_THREAD and len(queue):
+                if held[thread] < IN_FLIGHT_PER_THREAD and len(queue):
                     submit(thread)
+                    held[thread] += 1
 
     feed()
     for future in running:
@@ -171,16 +197,20 @@ CONNECT_TIMEOUT_S = 5
 @contextlib.contextmanager
 def connect(scheduler: str | None = None, workers: int | None = None,
             threads_per_worker: int = 1, dashboard: str | None = None,
-            scheduler_file: str | None = None):
+            scheduler_file: str | None = None, *, pin_cores: bool = False):
     """A Dask client (a context manager): on the scheduler at ``scheduler``
     (``tcp://HOST:PORT``), or the one ``scheduler_file`` names (written by ``dask
     scheduler --scheduler-file``; one that does not answer within CONNECT_TIMEOUT_S is a
     DistributedError naming it), or on a new LocalCluster of ``workers`` processes with
     ``threads_per_worker`` threads each, closed on exit. ``dashboard``: the LocalCluster
     serves Dask's dashboard at that address (``":8787"``; off by default), and its link
-    (or the scheduler's) is logged."""
+    (or the scheduler's) is logged. ``pin_cores``: each LocalCluster worker runs on one
+    core of this process's, round-robin (:mod:`.pinning`; Linux)."""
     from distributed import Client, LocalCluster
 
+    if pin_cores and (scheduler is not None or scheduler_file is not None):
+        raise DistributedError("--pin-cores is for the LocalCluster of --workers N; a "
+                               "scheduler's workers are placed by whoever started them")
     if scheduler_file is not None:
         if not Path(scheduler_file).is_file():
             raise DistributedError(f"--scheduler-file {scheduler_file}: no such file (start "
@@ -210,9 +240,17 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     # Logs at ERROR only: closing under load makes Dask log lost connections at INFO /
     # WARNING with tracebacks that are no failure.
     check_int("threads per worker", threads_per_worker, 1, DistributedError)
+    if pin_cores:
+        from wpn_jax.distributed import pinning
+
+        cores = pinning.check_pinning_possible()
     with LocalCluster(n_workers=workers, threads_per_worker=threads_per_worker, processes=True,
                       dashboard_address=dashboard, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
+        if pin_cores:
+            # Set up on every worker before this returns, and on any that joins later
+            # (a restarted one), before it takes a task.
+            client.register_plugin(pinning.PinToCore(cores), name=pinning.PLUGIN_NAME)
         if dashboard is not None:
             log.info("Dask dashboard: %s", client.dashboard_link)
         yield client
