@@ -155,8 +155,8 @@ def _run_on_client(client, todo: list[ShardSpec], compute: Callable, finished: C
         running.add(future)
 
     def feed() -> None:
-        # nthreads(): every worker's thread count alone (scheduler_info() carries each
-        # worker's metrics, and some Dask releases cap its list): once per finished shard.
+        # nthreads(): every worker's thread count alone, where scheduler_info() carries
+        # each worker's metrics too: it is called once per finished shard.
         workers = client.nthreads()
         if not workers:  # none yet (SLURM jobs queued, say): Dask places them as they come
             while len(queue):
