@@ -200,6 +200,7 @@ def test_a_bad_argument_is_a_clear_error_on_the_command_line():
      "no Dask scheduler answered at 'tcp://127.0.0.1:9' within 1 s"),
     (["--workers", "0"], "--workers must be at least 1, got 0"),
     (["--threads-per-worker", "2"], "--threads-per-worker is for the processes of --workers"),
+    (["--pin-cores"], "--pin-cores is for the processes of --workers N"),
     (["--workers", "1", "--threads-per-worker", "0"],
      "threads per worker must be an integer >= 1, got 0"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "not allowed with argument"),
