@@ -16,14 +16,14 @@ Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds th
    1, warm, best of ``--repeats`` rounds): mean ms per query, and mean wall ms per call.
 3. Where a waypoint planner's time goes, by wall-clock subtraction (no profiler), with
    wrappers installed in this process only: of ``wpn.plan``'s jitted loop (timed to its
-   end) and of the host side of ``astar.plan_callback`` (each call's seconds, its
-   ``plan_batch``'s, its active queries, the bytes it gets and gives back). Each round is
+   end) and of the host side of ``astar.plan_segments_callback`` (each call's seconds,
+   its ``plan_batch``'s, its planned segments, the bytes it gets and gives back). Each round is
    back to back: the call, then each part alone: the rollouts (each iteration's batch
-   level, ``wpn.batch_levels`` of its active maps as read from the callback's active
-   flags, ``max_it`` steps of every member group by ``rollout.rollout_body``, the ray
+   level, ``wpn.batch_levels`` of its active maps as read from the callback's planned
+   segments, ``max_it`` steps of every member group by ``rollout.rollout_body``, the ray
    tables built once as in the loop), their LSTM steps alone, the host boundary (as many
    do-nothing ``jax.pure_callback`` calls with the same operands and results; also with
-   only the cells crossing: no maps in, no masks out) and the final A*
+   only the cells crossing: no maps in, no searched cells out) and the final A*
    (``astar.plan_batch`` as ``wpn.plan_batch`` calls it). The round with the fastest
    call is shown. Remainder = loop - rollouts - host function - boundary; after the
    loop: the final A*, the joining and the copies.
@@ -79,7 +79,8 @@ def query_set(size: int, count: int):
 class HostCall(NamedTuple):
     seconds: float  # the host function, entry to exit
     search: float  # of which astar.plan_batch
-    active: int  # queries it plans (the loop's go_on)
+    active: int  # segments it plans
+    planned: tuple  # of which at each of the K waypoint steps
     bytes_in: int  # what the host got
     bytes_out: int  # what it gave back
 
@@ -116,11 +117,11 @@ class _TimedLoop:
 def install_probes() -> None:
     """Wrap the loop and the callback's host side, before the loop is first traced (the
     host function is bound when plan_callback is traced)."""
-    for module, name in ((wpn_plan, "_loop"), (astar_callback, "_callback_host"),
+    for module, name in ((wpn_plan, "_loop"), (astar_callback, "_segments_host"),
                          (astar_callback, "plan_batch")):
         if not hasattr(module, name):
             sys.exit(f"{module.__name__}.{name} is gone: update install_probes")
-    host, search = astar_callback._callback_host, astar_callback.plan_batch
+    host, search = astar_callback._segments_host, astar_callback.plan_batch
 
     def timed_search(*args, **kwargs):
         began = time.perf_counter()
@@ -134,12 +135,13 @@ def install_probes() -> None:
         out = host(*args, **kwargs)
         PROBE.calls.append(HostCall(
             time.perf_counter() - began, PROBE.search_s - searched,
-            int(np.count_nonzero(args[3])), sum(np.asarray(a).nbytes for a in args),
+            int(np.count_nonzero(args[3])), tuple(np.asarray(args[3]).sum(axis=0).tolist()),
+            sum(np.asarray(a).nbytes for a in args),
             sum(np.asarray(x).nbytes for x in out)))
         return out
 
     wpn_plan._loop = _TimedLoop(wpn_plan._loop)
-    astar_callback._callback_host, astar_callback.plan_batch = timed_host, timed_search
+    astar_callback._segments_host, astar_callback.plan_batch = timed_host, timed_search
 
 
 def seconds_of(fn) -> float:
@@ -164,14 +166,14 @@ def search_latency(planner, grids, starts, goals, repeats):
 
 
 def iteration_levels(calls, iterations, batch, loop):
-    """Active maps and rollout level per iteration, from the callback's active flags: an
-    iteration makes one call per waypoint step, and the maps A* plans at its last are
+    """Active maps and rollout level per iteration, from the callback's planned segments:
+    an iteration makes one call, and the maps A* plans at its last waypoint step are
     those active in the next (the loop's rule)."""
     k = len(wpn.waypoint_steps(loop.max_it, loop.waypoint_every))
-    if len(calls) != k * iterations or calls[-1].active:
-        sys.exit(f"{len(calls)} host calls for {iterations} iterations of {k} waypoint "
-                 "steps: the loop's structure changed, update iteration_levels")
-    active = [batch] + [calls[i * k - 1].active for i in range(1, iterations)]
+    if len(calls) != iterations or calls[-1].planned[k - 1]:
+        sys.exit(f"{len(calls)} host calls for {iterations} iterations: the loop's "
+                 "structure changed, update iteration_levels")
+    active = [batch] + [calls[i - 1].planned[k - 1] for i in range(1, iterations)]
     return active, [min(lv for lv in wpn.batch_levels(batch) if lv >= n) for n in active]
 
 
@@ -223,14 +225,14 @@ def member_macs(params) -> int:
 
 
 @functools.cache
-def _boundary_program(batch, height, width, seg, minimal):
+def _boundary_program(batch, height, width, steps, seg, minimal):
     """A jitted loop of n do-nothing host callbacks with the loop's operands and results
-    (``minimal``: no maps in, no masks out: what a host that kept them would need), and
-    the list its host side appends to per call."""
-    res = [np.zeros(batch, bool), np.zeros(batch, np.float32),
-           *(np.zeros(batch, np.int32) for _ in range(3)),
-           *(() if minimal else (np.zeros((batch, height, width), bool),) * 2),
-           np.zeros((batch, seg, 2), np.int32), np.zeros(batch, np.int32)]
+    (``minimal``: no maps in, no searched cells out: what a host that kept them would
+    need), and the list its host side appends to per call."""
+    bits = -(-height * width // 8)
+    res = [np.zeros((batch, steps), bool), np.zeros((batch, steps), np.int32),
+           np.zeros((batch, steps, seg, 2), np.int32), np.zeros((batch, steps), np.int32),
+           *(() if minimal else (np.zeros((batch, bits), np.uint8),) * 2)]
     shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in res]
     called = []
 
@@ -239,23 +241,27 @@ def _boundary_program(batch, height, width, seg, minimal):
         return res
 
     def run(grids, cur, nxt, go_on, n):
+        grid_bits = astar.pack_cells(grids)
+
         def body(_, acc):
             # operands that depend on the last answers, as in the loop: not hoisted
             moved = jnp.where(acc < 0, cur + 1, cur)
             out = jax.pure_callback(host, shapes, *((moved, nxt, go_on) if minimal
-                                                    else (grids, moved, nxt, go_on)))
+                                                    else (grid_bits, moved, nxt, go_on)))
             return acc + sum(jnp.ravel(x)[0].astype(jnp.int32) for x in out)
         return jax.lax.fori_loop(0, n, body, jnp.int32(0))
     return jax.jit(run), called
 
 
-def boundary_calls(grids, starts, goals, seg, calls, minimal):
-    """``calls`` do-nothing callbacks with the loop's shapes."""
-    program, called = _boundary_program(*grids.shape, seg, minimal)
+def boundary_calls(grids, starts, goals, steps, seg, calls, minimal):
+    """``calls`` do-nothing callbacks with the loop's shapes (``steps`` segments a map)."""
+    program, called = _boundary_program(*grids.shape, steps, seg, minimal)
+    cells = (len(grids), steps, 2)
     before = len(called)
     with astar.CALLBACK_PROGRAM_LOCK:
-        jax.block_until_ready(program(grids, starts, goals, jnp.ones(len(grids), bool),
-                                      jnp.int32(calls)))
+        jax.block_until_ready(program(grids, jnp.broadcast_to(starts[:, None], cells),
+                                      jnp.broadcast_to(goals[:, None], cells),
+                                      jnp.ones(cells[:2], bool), jnp.int32(calls)))
     if len(called) - before != calls:
         sys.exit(f"the boundary loop made {len(called) - before} host calls, not {calls}: "
                  "XLA moved them")
@@ -265,6 +271,7 @@ def part_programs(kernel, loop, grids, starts, goals, res, calls, levels) -> dic
     """{part: a zero-argument call of it alone} for one run of the loop (``levels``: its
     iterations' batch levels, ``calls`` its host calls, ``res`` its result)."""
     seg = wpn.segment_cells(loop.max_it)
+    steps = len(wpn.waypoint_steps(loop.max_it, loop.waypoint_every))
     g, s, t = (jnp.asarray(a) for a in (grids, starts, goals))
     parts = {"rays": functools.partial(ray_tables, g)}
     for size in sorted(set(levels)):
@@ -278,7 +285,7 @@ def part_programs(kernel, loop, grids, starts, goals, res, calls, levels) -> dic
                                                           count, steps=loop.max_it)
     for minimal in (False, True):
         parts["minimal" if minimal else "boundary"] = functools.partial(
-            boundary_calls, g, s, t, seg, calls, minimal)
+            boundary_calls, g, s, t, steps, seg, calls, minimal)
     parts["final"] = functools.partial(astar.plan_batch, grids, res.last_waypoint, goals,
                                        return_masks=True,
                                        max_path_len=grids.shape[-2] * grids.shape[-1])
@@ -327,6 +334,7 @@ def breakdown(runs, kernel, loop) -> dict:
     of one batch size), and the floor."""
     grids, starts, goals = runs[0]["query"]
     batch, seg = len(starts), wpn.segment_cells(loop.max_it)
+    steps = len(wpn.waypoint_steps(loop.max_it, loop.waypoint_every))
     per_map = lstm_seconds_per_map(kernel, loop, grids, starts, goals)
     total = {}
     for run in runs:
@@ -352,7 +360,7 @@ def breakdown(runs, kernel, loop) -> dict:
                      * loop.max_it / t for gr, t in zip(kernel.groups, per_map, strict=True)],
         runs=len(runs), batch=batch, max_it=loop.max_it,
         macs=sum(member_macs(m.params) for m in kernel.members),
-        minimal_bytes=(batch * (2 * 8 + 1), batch * (1 + 4 + 12 + 8 * seg + 4)))
+        minimal_bytes=(batch * steps * (2 * 8 + 1), batch * steps * (1 + 4 + 8 * seg + 4)))
     return total
 
 
@@ -435,14 +443,14 @@ BREAKDOWN_ROWS = (
     ("- A* segments: the host function", share("host")),
     ("  - of which astar.plan_batch", share("search")),
     ("- host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
-    ("- remainder (loop overhead: masks, trail, gathers, levels)", share("remainder")),
+    ("- remainder (loop overhead: chain, masks, trail, gathers, levels)", share("remainder")),
     ("after the loop (host)", share("after")),
     ("- final A*", share("final")),
-    ("boundary if only cells crossed (no maps in, no masks out)", share("minimal")),
+    ("boundary if only cells crossed (no maps in, no searched cells out)", share("minimal")),
     ("floor: the active maps' LSTM steps at full-batch throughput", share("floor")),
     ("loop iterations", lambda p: f"{p['iterations'] / p['runs']:.1f}"),
     ("host calls", lambda p: f"{p['calls'] / p['runs']:.1f}"),
-    ("queries A* plans per call, of the batch",
+    ("segments A* plans per call, of the batch's queries",
      lambda p: f"{p['active_calls'] / p['calls']:.1f} of {p['batch']}"),
     ("maps rolled out per iteration: level / active",
      lambda p: f"{per_iteration(p, 'rolled_steps')} / {per_iteration(p, 'active_steps')}"),

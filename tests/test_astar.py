@@ -425,6 +425,54 @@ def test_callback_reports_bad_active_queries_only():
                             max_path_len=5)
 
 
+@pytest.mark.parametrize("shared", [False, True])
+def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
+    """Every active segment of B maps x K in one call: lengths are scipy Dijkstra's,
+    paths legal, the searched cells each map's union of its segments' (as bits), and the
+    inactive segments give nothing."""
+    rng = np.random.default_rng(6)
+    grids, _, _ = _batch_queries(n=5, shape=(13, 21))  # 13 * 21 cells: not a multiple of 8
+    grids = grids[:1].repeat(5, axis=0) if shared else grids
+    pairs = [_free_pairs(rng, g, 3) for g in grids]
+    starts = np.stack([p[0] for p in pairs]).astype(np.int32)
+    goals = np.stack([p[1] for p in pairs]).astype(np.int32)
+    active = np.array([[1, 1, 0], [0, 0, 0], [1, 0, 1], [0, 1, 0], [1, 1, 1]], bool)
+    calls = _count_host_calls(monkeypatch)
+    bits = astar.pack_cells(jnp.asarray(grids[0] if shared else grids))
+    solve = jax.jit(lambda b, s, t, a: astar.plan_segments_callback(b, (13, 21), s, t, a,
+                                                                    max_path_len=40))
+    with astar.CALLBACK_PROGRAM_LOCK:
+        out = jax.tree.map(np.asarray, solve(bits, starts, goals, active))
+    assert calls == [int(active.sum())]
+    expanded = astar.unpack_cells(out.expanded_bits, (13, 21))
+    generated = astar.unpack_cells(out.generated_bits, (13, 21))
+    for b in range(5):
+        union_e, union_g = np.zeros((13, 21), bool), np.zeros((13, 21), bool)
+        distances = _graph_distances(grids[b], starts[b], SQRT2, False)
+        for k in range(3):
+            if not active[b, k]:
+                assert not out.success[b, k] and out.path_len[b, k] == 0
+                assert out.expansions[b, k] == 0 and (out.path[b, k] == -1).all()
+                continue
+            optimal = distances[k, goals[b, k, 0] * 21 + goals[b, k, 1]]
+            assert out.success[b, k] == np.isfinite(optimal)
+            if out.success[b, k]:
+                path = out.path[b, k, :out.path_len[b, k]]
+                _assert_legal(grids[b], path, starts[b, k], goals[b, k], optimal)
+            one = astar.plan(grids[b], starts[b, k], goals[b, k], return_masks=True)
+            assert out.expansions[b, k] == one.expansions
+            union_e |= one.expanded_mask
+            union_g |= one.generated_mask
+        assert (expanded[b] == union_e).all() and (generated[b] == union_g).all()
+
+
+def test_segments_callback_takes_b_k_cells():
+    with pytest.raises(PlanningInputError, match=r"\(B, K, 2\) = \(2, 3, 2\)"):
+        astar.plan_segments_callback(jnp.zeros((2, 2), jnp.uint8), (4, 4),
+                                     jnp.zeros((2, 2), jnp.int32), jnp.zeros((2, 2), jnp.int32),
+                                     jnp.ones((2, 3), bool), max_path_len=8)
+
+
 # A batch of maps big enough that XLA copies the callback's arguments on its thread pool
 # (60 64x64 maps: jax 0.10.2 hung on one core before wpn_jax sized that pool).
 _ONE_CORE_BATCH = """

@@ -313,6 +313,24 @@ def test_random_policies_only_make_legal_moves(seed, fill, stuck_visits):
         np.testing.assert_array_equal(res.final[i], final)
 
 
+def test_legal_moves_read_from_the_rays_follow_the_movement_rule():
+    """Every free cell of random maps, every action: the rays' legal moves are the
+    rule's, on the true map and on a known part with unknown cells blocked."""
+    rng = np.random.default_rng(11)
+    grids = rng.random((4, 7, 10)) < 0.35
+    known = rng.random((4, 7, 10)) < 0.7
+    rows, cols = np.meshgrid(np.arange(7), np.arange(10), indexing="ij")
+    for seen in (None, known):
+        blocked = grids if seen is None else grids | ~seen
+        tables = features.ray_tables(grids, seen)
+        for b in range(4):
+            first = features.first_hits(tables, b, rows, cols)
+            allowed = np.asarray(rollout.legal_from_first_hits(first))
+            for r, c in np.argwhere(~blocked[b]):
+                want = [legal(blocked[b], (r, c), (r + dr, c + dc)) for dr, dc in DIRECTIONS]
+                assert allowed[r, c].tolist() == want, (seen is None, b, r, c)
+
+
 def test_compiles_once_per_shape():
     traced_step = chex.assert_max_traces(n=1)(oscillate_step)
     rng = np.random.default_rng(0)

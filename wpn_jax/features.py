@@ -165,8 +165,15 @@ def from_ray_tables(tables: RayTables, agents, goals, *, ray_cap: float = RAY_CA
         raise ValueError(f"ray tables of {tables.num_maps} maps for {num_agents} agents")
     maps = jnp.arange(num_agents) if tables.num_maps == num_agents else 0
     first = first_hits(tables, maps, agents[:, 0], agents[:, 1])
+    return from_first_hits(first, agents, goals, ray_cap=ray_cap, dist_cap=dist_cap)
+
+
+def from_first_hits(first, agents, goals, *, ray_cap: float = RAY_CAP,
+                    dist_cap: float = DIST_CAP):
+    """:func:`compute`'s features (B, 12) from the agents' first ray hits (B, 8)
+    (:func:`first_hits`) and the agents and goals (B, 2)."""
     return jax.vmap(lambda f, a, g: _assemble(f, a, g, ray_cap, dist_cap))(
-        first, agents, jnp.asarray(goals, jnp.int32))
+        first, jnp.asarray(agents, jnp.int32), jnp.asarray(goals, jnp.int32))
 
 
 def ray_table(grid, known=None, *, ray_cap: float = RAY_CAP):

@@ -105,6 +105,23 @@ def move(grid, cell, action, blocked_extra=None):
     return jnp.where(legal, target, cell)
 
 
+# For each action, the actions towards its two straight components (a straight action's
+# own twice): a move is legal when the neighbours in all of them are free.
+_PARTS = np.array([[next(j for j, e in enumerate(DELTAS) if tuple(e) == (dr, 0)) if dr else i,
+                    next(j for j, e in enumerate(DELTAS) if tuple(e) == (0, dc)) if dc else i]
+                   for i, (dr, dc) in enumerate(DELTAS)])
+
+
+def legal_from_first_hits(first):
+    """Which of the 8 moves (..., 8) bool are legal from cells whose first ray hits
+    (..., 8) are ``first`` (:func:`wpn_jax.features.first_hits`, of the blocked map the
+    moves are checked against): a hit at 1 is a blocked or off-map neighbour, so a move
+    is legal when its target and, for a diagonal, both straight neighbours it passes
+    have hits beyond 1. The same rule as :func:`move`, read from the rays."""
+    open_ = first > 1
+    return open_ & open_[..., _PARTS[:, 0]] & open_[..., _PARTS[:, 1]]
+
+
 def _freeze(active, new, old):
     """``new`` where the map is active, else ``old``, for leaves with a leading batch axis."""
     def pick(n, o):
@@ -136,6 +153,13 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
         rays = features.ray_tables(grids, known, ray_cap=ray_cap)
     move_fn = jax.vmap(move) if unknown is None else jax.vmap(
         lambda g, c, a, u: move(g, c, a, u))
+    # Where the rays see the map the moves are checked against (the true one, or with
+    # unknown cells blocked too), the legal moves of legal_moves_only are the features'
+    # own first hits, not 8 moves tried. Not otherwise: a step function that reads no
+    # features (VIN's) lets XLA drop the rays, and one move checked costs 3 gathers.
+    moves_from_rays = legal_moves_only and (known is None or block_unknown_moves)
+    ray_maps = jnp.arange(num_maps) if rays.num_maps == num_maps else 0
+    deltas = jnp.asarray(DELTAS)
     width = grids.shape[2]
 
     at_goal = jnp.all(starts == goals, axis=1)
@@ -146,7 +170,8 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
                   carry=carry)
 
     def step(state: _State, t):
-        feats = features.from_ray_tables(rays, state.cell, goals, ray_cap=ray_cap,
+        first = features.first_hits(rays, ray_maps, state.cell[:, 0], state.cell[:, 1])
+        feats = features.from_first_hits(first, state.cell, goals, ray_cap=ray_cap,
                                          dist_cap=dist_cap)
         new_carry, logits = step_fn(params, state.carry, feats)
         if logits.shape != (num_maps, NUM_ACTIONS):
@@ -154,13 +179,20 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
                                      f"{NUM_ACTIONS}), got {logits.shape}")
         extra = () if unknown is None else (unknown,)
         if legal_moves_only:  # greedy among the moves that would not be refused
-            targets = jax.vmap(lambda a: move_fn(grids, state.cell,
-                                                 jnp.full(num_maps, a, jnp.int32), *extra)
-                               )(jnp.arange(NUM_ACTIONS))
-            allowed = jnp.any(targets != state.cell[None], axis=-1).T  # (B, 8)
+            if moves_from_rays:
+                allowed = legal_from_first_hits(first)  # (B, 8)
+            else:
+                targets = jax.vmap(lambda a: move_fn(grids, state.cell,
+                                                     jnp.full(num_maps, a, jnp.int32), *extra)
+                                   )(jnp.arange(NUM_ACTIONS))
+                allowed = jnp.any(targets != state.cell[None], axis=-1).T
             logits = jnp.where(allowed, logits, -jnp.inf)
         action = jnp.argmax(logits, axis=-1).astype(jnp.int32)
-        moved = move_fn(grids, state.cell, action, *extra)
+        if moves_from_rays:
+            legal = jnp.take_along_axis(allowed, action[:, None], axis=1)[:, 0]
+            moved = jnp.where(legal[:, None], state.cell + deltas[action], state.cell)
+        else:
+            moved = move_fn(grids, state.cell, action, *extra)
         active = ~state.done
         cell = jnp.where(active[:, None], moved, state.cell)
         flat = cell[:, 0] * width + cell[:, 1]

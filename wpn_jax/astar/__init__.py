@@ -1,7 +1,8 @@
 """The A* local kernel: exact A*, weighted A*, Dijkstra and greedy best-first on a grid.
 
-``plan`` (one query), ``plan_batch`` (many, one compiled loop) and ``plan_callback``
-(a ``jax.pure_callback`` for jit / vmap / lax loops) share one numba search (compiled
+``plan`` (one query), ``plan_batch`` (many, one compiled loop), ``plan_callback`` (a
+``jax.pure_callback`` for jit / vmap / lax loops) and ``plan_segments_callback`` (the
+waypoint loop's: many segments a map in one host call) share one numba search (compiled
 twice: for the named heuristics, and with per-cell estimates and re-opening) over a
 padded, flat copy of the grid (an obstacle border removes bounds checks). The open list
 is a binary heap on preallocated arrays with one int64 key per entry; the expanded cell's
@@ -29,7 +30,15 @@ Where: :mod:`.search` (``plan``, ``plan_batch``), :mod:`.callback` (``plan_callb
 :mod:`.options`.
 """
 
-from wpn_jax.astar.callback import CALLBACK_PROGRAM_LOCK, CallbackResult, plan_callback
+from wpn_jax.astar.callback import (
+    CALLBACK_PROGRAM_LOCK,
+    CallbackResult,
+    SegmentsResult,
+    pack_cells,
+    plan_callback,
+    plan_segments_callback,
+    unpack_cells,
+)
 from wpn_jax.astar.heap import TIE_BREAKS
 from wpn_jax.astar.heuristics import (
     HEURISTICS,
@@ -42,5 +51,6 @@ from wpn_jax.astar.inputs import check_grid
 from wpn_jax.astar.search import BatchPlanResult, PlanResult, plan, plan_batch
 
 __all__ = ["CALLBACK_PROGRAM_LOCK", "HEURISTICS", "TIE_BREAKS", "BatchPlanResult",
-           "CallbackResult", "Consistency", "PlanResult", "check_grid", "heuristic_is_admissible",
-           "heuristic_map", "is_consistent", "plan", "plan_batch", "plan_callback"]
+           "CallbackResult", "Consistency", "PlanResult", "SegmentsResult", "check_grid",
+           "heuristic_is_admissible", "heuristic_map", "is_consistent", "pack_cells", "plan",
+           "plan_batch", "plan_callback", "plan_segments_callback", "unpack_cells"]

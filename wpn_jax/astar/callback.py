@@ -1,5 +1,7 @@
-"""A* as a ``jax.pure_callback`` for jitted code (the waypoint loop's local kernel): one
-host call per loop iteration for the whole vmapped batch."""
+"""A* as a ``jax.pure_callback`` for jitted code: :func:`plan_callback` for one query
+(one host call for a whole vmapped batch), and :func:`plan_segments_callback`, the waypoint
+loop's local kernel: every segment of a loop iteration in one host call, with only what
+the host needs crossing (maps and searched cells as bits, the planned segments alone)."""
 
 from __future__ import annotations
 
@@ -63,11 +65,7 @@ def plan_callback(grid, start, goal, active=True, *, max_path_len: int,
             f"plan_callback takes one query (vmap it for batches): grid (H, W), start and "
             f"goal (2,), active (); got {grid.shape}, {start.shape}, {goal.shape}, "
             f"{active.shape}")
-    if wpn_jax.xla_cpu_threads() < 2:  # see wpn_jax/__init__.py: it would hang
-        raise EnvironmentSetupError(
-            "plan_callback needs XLA's CPU thread pool to have 2 threads or more, and this "
-            f"process gives it {wpn_jax.xla_cpu_threads()} (PJRT_NPROC / NPROC, else its "
-            "usable cores): set PJRT_NPROC=2 before JAX starts, or import wpn_jax first")
+    _check_callback_threads("plan_callback")
     h, w = grid.shape
     operands = (grid, start, goal, active)
     if isinstance(heuristic, str):
@@ -125,3 +123,94 @@ def _callback_host(grid, start, goal, active, *estimates, max_path_len, float_dt
         res.expansions.astype(np.int32).reshape(lead),
         res.expanded_mask.reshape(lead + hw), res.generated_mask.reshape(lead + hw),
         res.path.reshape((*lead, max_path_len, 2)), res.path_len.reshape(lead))
+
+
+class SegmentsResult(NamedTuple):
+    """``plan_segments_callback``'s outputs: per segment (B, K), and per map the union of
+    the cells its segments searched, as bits (:func:`pack_cells`)."""
+
+    success: jax.Array  # (B, K) bool
+    expansions: jax.Array  # (B, K) int32, re-expansions included
+    path: jax.Array  # (B, K, max_path_len, 2) int32, padded with -1
+    path_len: jax.Array  # (B, K) int32
+    expanded_bits: jax.Array  # (B, ceil(H*W / 8)) uint8: cells any segment closed
+    generated_bits: jax.Array  # (B, ceil(H*W / 8)) uint8: cells any segment generated
+
+
+def pack_cells(masks, xp=jnp):
+    """(..., H, W) bool masks as (..., ceil(H*W / 8)) uint8 bits (``xp``: jnp or np)."""
+    return xp.packbits(masks.reshape(*masks.shape[:-2], -1), axis=-1)
+
+
+def unpack_cells(bits, shape, xp=np):
+    """The inverse of :func:`pack_cells` for masks of ``shape`` (H, W)."""
+    cells = xp.unpackbits(bits, axis=-1, count=shape[0] * shape[1])
+    return cells.reshape(*bits.shape[:-1], *shape).astype(bool)
+
+
+def plan_segments_callback(grid_bits, shape, starts, goals, active, *,
+                           max_path_len: int) -> SegmentsResult:
+    """Exact octile A* (``astar.plan``'s defaults) on the active segments of B maps, K
+    segments a map, in one host call; usable inside jit and lax loops (not under vmap).
+
+    ``grid_bits``: the maps as :func:`pack_cells` packs them, (B, P), or one shared map
+    (P,); ``shape``: their (H, W). ``starts`` / ``goals`` (B, K, 2), ``active`` (B, K).
+    Only the active segments are planned; the others give no path and no cells. Run the
+    program holding :data:`CALLBACK_PROGRAM_LOCK`, as for :func:`plan_callback`.
+    """
+    num_maps, num_segments = active.shape
+    if starts.shape != (num_maps, num_segments, 2) or goals.shape != starts.shape:
+        raise PlanningInputError(
+            f"plan_segments_callback: starts and goals must be (B, K, 2) = "
+            f"{(num_maps, num_segments, 2)}, got {starts.shape} and {goals.shape}")
+    _check_callback_threads("plan_segments_callback")
+    bits = grid_bits.shape[-1]
+    scalar = jax.ShapeDtypeStruct((num_maps, num_segments), jnp.int32)
+    shapes = SegmentsResult(
+        jax.ShapeDtypeStruct((num_maps, num_segments), jnp.bool_), scalar,
+        jax.ShapeDtypeStruct((num_maps, num_segments, max_path_len, 2), jnp.int32), scalar,
+        jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8),
+        jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8))
+    host = functools.partial(_segments_host, shape=tuple(shape), max_path_len=max_path_len)
+    return jax.pure_callback(host, shapes, grid_bits, starts, goals, active)
+
+
+def _segments_host(grid_bits, starts, goals, active, *, shape, max_path_len):
+    """Host side of plan_segments_callback: the active segments in one ``plan_batch``,
+    scattered back."""
+    num_maps, num_segments = active.shape
+    which, seg = np.nonzero(np.asarray(active))
+    n = len(which)
+    success = np.zeros((num_maps, num_segments), np.bool_)
+    expansions = np.zeros((num_maps, num_segments), np.int32)
+    path = np.full((num_maps, num_segments, max_path_len, 2), -1, np.int32)
+    path_len = np.zeros((num_maps, num_segments), np.int32)
+    bits = -(-shape[0] * shape[1] // 8)
+    expanded = np.zeros((num_maps, bits), np.uint8)
+    generated = np.zeros((num_maps, bits), np.uint8)
+    if n:
+        grids = unpack_cells(np.asarray(grid_bits), shape)
+        res = plan_batch(grids if grids.ndim == 2 else grids[which],
+                         np.asarray(starts)[which, seg], np.asarray(goals)[which, seg],
+                         max_path_len=max_path_len, return_masks=True)
+        success[which, seg] = res.success
+        expansions[which, seg] = res.expansions
+        path[which, seg] = res.path
+        path_len[which, seg] = res.path_len
+        # The unions as bits, a waypoint step at a time: a map has one segment a step.
+        # (np.logical_or.reduceat over the masks took 10x as long.)
+        for union, masks in ((expanded, res.expanded_mask), (generated, res.generated_mask)):
+            masks = pack_cells(masks, np)
+            for k in np.unique(seg):
+                rows = seg == k
+                union[which[rows]] |= masks[rows]
+    return SegmentsResult(success, expansions, path, path_len, expanded, generated)
+
+
+def _check_callback_threads(name: str) -> None:
+    """A host callback hangs with fewer than 2 XLA CPU threads (wpn_jax/__init__.py)."""
+    if wpn_jax.xla_cpu_threads() < 2:
+        raise EnvironmentSetupError(
+            f"{name} needs XLA's CPU thread pool to have 2 threads or more, and this "
+            f"process gives it {wpn_jax.xla_cpu_threads()} (PJRT_NPROC / NPROC, else its "
+            "usable cores): set PJRT_NPROC=2 before JAX starts, or import wpn_jax first")

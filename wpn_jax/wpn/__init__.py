@@ -14,10 +14,10 @@ inside one jitted ``lax.while_loop``. Per iteration: every member rolls out ``ma
 steps from the current waypoint (fresh carry), the bag's winner's end cell is the next
 waypoint; a map stops when its kernel reached the goal, the new waypoint repeats an
 earlier one (the start and the current one included) or it holds ``max_waypoints``
-waypoints; otherwise A* (``astar.plan_callback``, one host call per iteration for the
-batch, finished maps skipped) plans current -> next. After the loop a final A* (on the
-host, in float64) plans the last waypoint -> goal, so WPN succeeds whenever A* does
-(:mod:`.plan`, :func:`plan_batch`).
+waypoints; otherwise A* (``astar.plan_segments_callback``, one host call per iteration
+for the batch and all its waypoints, finished maps skipped) plans current -> next.
+After the loop a final A* (on the host, in float64) plans the last waypoint -> goal, so
+WPN succeeds whenever A* does (:mod:`.plan`, :func:`plan_batch`).
 
 Waypoints along the trace (not in the paper; ``waypoint_every < max_it``): the winner's
 cells every ``waypoint_every`` steps are waypoints too, in order, each planned to by its

@@ -4,9 +4,10 @@ Per iteration every member rolls out ``max_it`` steps from the current waypoint 
 carry) and the bag's winner's cells at :func:`waypoint_steps` are the next waypoints; a
 map stops when its kernel reached the goal, its new end cell repeats an earlier waypoint
 (the start and the current one included) or it holds ``max_waypoints`` waypoints;
-otherwise A* (``astar.plan_callback``, one host call per iteration for the batch,
-finished maps skipped) plans each segment. :class:`LoopOptions` holds the loop's
-settings, built once (from a config's ``eval`` section: :meth:`LoopOptions.from_config`).
+otherwise A* plans each segment (``astar.plan_segments_callback``: every segment of an
+iteration in one host call for the batch, finished maps skipped). :class:`LoopOptions`
+holds the loop's settings, built once (from a config's ``eval`` section:
+:meth:`LoopOptions.from_config`).
 
 ``max_it`` is a traced value of the compiled loop, not a static one: the rollouts run
 ``max_it`` steps in buffers of ``max_it_bound`` steps, so a sweep over ``max_it`` with one
@@ -16,8 +17,8 @@ settings, built once (from a config's ``eval`` section: :meth:`LoopOptions.from_
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -117,8 +118,8 @@ class _LoopState:
     straight: jax.Array  # (B,) int32 straight moves of the segments so far
     diagonal: jax.Array  # (B,) int32 diagonal moves
     trail: _Trail | None  # the segments joined, loops erased (None: erase_loops=False)
-    expanded: jax.Array  # (B, H, W) bool union
-    generated: jax.Array  # (B, H, W) bool union
+    expanded: jax.Array  # (B, ceil(H*W / 8)) uint8 union, as bits (astar.pack_cells)
+    generated: jax.Array  # (B, ceil(H*W / 8)) uint8 union, as bits
     rolled: jax.Array  # (B, H, W) bool: cells on any member's rollout
     expansions: jax.Array  # (B,) int32 expansions summed over the A* calls
     broken: jax.Array  # (B,) bool: a segment's A* failed or outgrew segment_cells
@@ -210,6 +211,80 @@ def _propose(groups, latents, maps, cur, goals, known, active, rolled, steps, ma
     return jax.lax.switch(branch, [level(size) for size in sizes])
 
 
+class _Segments(NamedTuple):
+    """An iteration's segments, K a map (:func:`_chain`)."""
+
+    starts: jax.Array  # (B, K, 2)
+    ends: jax.Array  # (B, K, 2): the proposed cells
+    planned: jax.Array  # (B, K) bool: A* plans this segment
+
+
+def _chain(s: _LoopState, proposed, goals, num_steps, max_waypoints):
+    """The segments of an iteration and the loop's state after them, before any A*.
+
+    For each proposed cell (B, K, 2) in order: a map that reaches the goal stops; a cell
+    that repeats a waypoint is passed over, or stops the map if it is the trace's end; any
+    other cell is the next waypoint, A* planned from the current one. Which cells become
+    waypoints does not depend on A*'s result, since every segment is found (the trace is
+    free and legal: one that is not is a bug, and :func:`_take_segments` stops its map),
+    so the whole iteration's A* is one host call. Cells at and past ``num_steps`` (the
+    padding of a traced ``max_it``) are skipped.
+    """
+    batch = jnp.arange(s.cur.shape[0])
+
+    def step(carry, cell_k):
+        cur, order, count, active, kernel_reached = carry
+        nxt, k = cell_k
+        real = k < num_steps
+        reached = jnp.all(nxt == goals, axis=1)
+        old = order[batch, nxt[:, 0], nxt[:, 1]]
+        repeat = old >= 0
+        planned = real & active & ~reached & ~repeat
+        new_count = count + planned
+        order = order.at[batch, nxt[:, 0], nxt[:, 1]].set(jnp.where(planned, new_count, old))
+        # A repeated cell inside the trace is passed over; a repeated end stops the map.
+        goes_on = planned | (repeat & (k != num_steps - 1))
+        still = active & ~reached & goes_on & (new_count < max_waypoints)
+        carry = (jnp.where(planned[:, None], nxt, cur), order, new_count,
+                 jnp.where(real, still, active), kernel_reached | (real & active & reached))
+        return carry, (cur, planned)
+
+    carry = (s.cur, s.order, s.count, s.active, s.kernel_reached)
+    ks = jnp.arange(proposed.shape[1], dtype=jnp.int32)
+    (cur, order, count, active, kernel_reached), (starts, planned) = jax.lax.scan(
+        step, carry, (jnp.swapaxes(proposed, 0, 1), ks))
+    segments = _Segments(jnp.swapaxes(starts, 0, 1), proposed, planned.T)
+    return segments, s.replace(cur=cur, order=order, count=count, active=active,
+                               kernel_reached=kernel_reached)
+
+
+def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _LoopState:
+    """The state after the planned segments' A* results ``res`` (astar.SegmentsResult):
+    moves counted, the trail extended segment by segment, searched cells added. A
+    segment that A* did not find or found longer than ``segment_limit`` is broken (a
+    bug: plan_batch raises); its map stops, and the segments after it are not taken."""
+    num_segments = segments.planned.shape[1]
+    broken = segments.planned & (~res.success | (res.path_len > segment_limit))
+    first_broken = jnp.where(broken.any(axis=1), jnp.argmax(broken, axis=1), num_segments)
+    taken = segments.planned & (jnp.arange(num_segments)[None] < first_broken[:, None])
+    num_maps, _, seg_cells, _ = res.path.shape
+    straight, diagonal = move_counts(res.path.reshape(-1, seg_cells, 2),
+                                     jnp.where(taken, res.path_len, 0).reshape(-1), jnp)
+    trail = s.trail
+    if trail is not None:
+        trail = jax.lax.fori_loop(
+            0, num_segments, lambda k, t: _extend_trail(t, res.path[:, k], res.path_len[:, k],
+                                                        taken[:, k]), trail)
+    return s.replace(
+        active=s.active & ~broken.any(axis=1),
+        straight=s.straight + straight.reshape(num_maps, -1).sum(axis=1),
+        diagonal=s.diagonal + diagonal.reshape(num_maps, -1).sum(axis=1),
+        trail=trail, expanded=s.expanded | res.expanded_bits,
+        generated=s.generated | res.generated_bits,
+        expansions=s.expansions + jnp.where(segments.planned, res.expansions, 0).sum(axis=1),
+        broken=s.broken | broken.any(axis=1))
+
+
 def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_limit, *,
                max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only):
     """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place)."""
@@ -218,43 +293,13 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
     shared = grids.ndim == 2
     maps = jnp.broadcast_to(grids, (num_maps, height, width)) if shared else grids
     batch = jnp.arange(num_maps)
-    # The segments' path buffers hold max_it_bound's segments; max_it's are checked.
-    plan = jax.vmap(functools.partial(astar.plan_callback,
-                                      max_path_len=segment_cells(max_it_bound)),
-                    in_axes=(None if shared else 0, 0, 0, 0))
     steps, num_steps = _trace_steps(max_it, max_it_bound, waypoint_every)
+    grid_bits = astar.pack_cells(grids)  # the host's copy of the maps, 8 cells a byte
+    # The segments' path buffers hold max_it_bound's segments; max_it's are checked.
+    seg_cells = segment_cells(max_it_bound)
 
     def cond(s: _LoopState):
         return jnp.any(s.active) & (s.it < max_waypoints)
-
-    def to_waypoint(s: _LoopState, nxt, last):
-        """A* from the current waypoint to ``nxt`` (B, 2), the trace's next proposed cell;
-        ``last``: it is the trace's end."""
-        reached = jnp.all(nxt == goals, axis=1)
-        old = s.order[batch, nxt[:, 0], nxt[:, 1]]
-        repeat = old >= 0
-        go_on = s.active & ~reached & ~repeat
-        res = plan(grids, s.cur, nxt, go_on)
-        # The trace is free and legal, so A* reaches it within segment_cells: a segment
-        # that fails or is longer is a bug; the map stops and plan_batch raises.
-        broken = go_on & (~res.success | (res.path_len > segment_limit))
-        advance = go_on & ~broken
-        straight, diagonal = move_counts(res.path, jnp.where(advance, res.path_len, 0), jnp)
-        count = s.count + advance
-        order = s.order.at[batch, nxt[:, 0], nxt[:, 1]].set(jnp.where(advance, count, old))
-        # A repeated cell inside the trace is passed over; a repeated end stops the map.
-        goes_on = advance | (repeat & jnp.logical_not(last))
-        return s.replace(
-            cur=jnp.where(advance[:, None], nxt, s.cur), order=order, count=count,
-            active=s.active & ~reached & goes_on & (count < max_waypoints),
-            kernel_reached=s.kernel_reached | (s.active & reached),
-            straight=s.straight + straight, diagonal=s.diagonal + diagonal,
-            trail=None if s.trail is None else _extend_trail(s.trail, res.path, res.path_len,
-                                                             advance),
-            expanded=s.expanded | (res.expanded_mask & go_on[:, None, None]),
-            generated=s.generated | (res.generated_mask & go_on[:, None, None]),
-            expansions=s.expansions + jnp.where(go_on, res.expansions, 0),
-            broken=s.broken | broken)
 
     # The ray tables once per loop (the maps and known stay): the rollouts then gather.
     rays = features.ray_tables(grids[None] if shared and known is None else maps, known)
@@ -263,18 +308,17 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
         proposed, rolled = _propose(groups, latents, maps, s.cur, goals, known, s.active,
                                     s.rolled, steps, max_it, max_it_bound, legal_moves_only,
                                     rays)
-        s = s.replace(rolled=rolled)
-        if waypoint_every is None:  # the paper's loop: the end cell alone
-            s = to_waypoint(s, proposed[:, 0], True)
-        else:
-            last = num_steps - 1
-            s = jax.lax.fori_loop(0, num_steps,
-                                  lambda k, s: to_waypoint(s, proposed[:, k], k == last), s)
+        segments, s = _chain(s.replace(rolled=rolled), proposed, goals, num_steps,
+                             max_waypoints)
+        res = astar.plan_segments_callback(grid_bits, (height, width), segments.starts,
+                                           segments.ends, segments.planned,
+                                           max_path_len=seg_cells)
+        s = _take_segments(s, segments, res, segment_limit)
         return s.replace(it=s.it + 1)
 
     order = jnp.full((num_maps, height, width), -1, jnp.int32)
     order = order.at[batch, starts[:, 0], starts[:, 1]].set(0)
-    empty = jnp.zeros((num_maps, height, width), bool)
+    no_cells = jnp.zeros((num_maps, grid_bits.shape[-1]), jnp.uint8)
     zeros = jnp.zeros(num_maps, jnp.int32)
     trail = None if not erase_loops else _Trail(  # the start alone, at place 0
         cells=jnp.zeros((num_maps, height * width), jnp.int32).at[:, 0].set(
@@ -283,9 +327,9 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
         end=jnp.zeros(num_maps, jnp.int32))
     init = _LoopState(cur=starts, order=order, count=zeros,
                       active=jnp.ones(num_maps, bool), kernel_reached=jnp.zeros(num_maps, bool),
-                      straight=zeros, diagonal=zeros, trail=trail, expanded=empty,
-                      generated=empty, rolled=empty, expansions=zeros,
-                      broken=jnp.zeros(num_maps, bool),
+                      straight=zeros, diagonal=zeros, trail=trail, expanded=no_cells,
+                      generated=no_cells, rolled=jnp.zeros((num_maps, height, width), bool),
+                      expansions=zeros, broken=jnp.zeros(num_maps, bool),
                       it=jnp.zeros((), jnp.int32))
     return jax.lax.while_loop(cond, body, init)
 

@@ -80,7 +80,8 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
     # Erasing loops needs the final path's cells, whether or not paths are returned.
     final = astar.plan_batch(grids, state.cur, goals, return_masks=True,
                              max_path_len=h * w if return_paths or erase_loops else 0)
-    emask, gmask = state.expanded | final.expanded_mask, state.generated | final.generated_mask
+    emask = astar.unpack_cells(state.expanded, (h, w)) | final.expanded_mask
+    gmask = astar.unpack_cells(state.generated, (h, w)) | final.generated_mask
     tmask = emask | state.rolled
     waypoints = _waypoint_list(state.order, state.count, w)
     joined_length = np.where(final.success, state.straight + DIAGONAL_COST * state.diagonal
