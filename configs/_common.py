@@ -110,6 +110,11 @@ def eval_config() -> ml_collections.ConfigDict:
     # extra search; benchmarks/wpn.py: path excess 23.4% -> 10.4% for WPN-map, 12.3% ->
     # 7.5% for WPN). False: the paper's joined path.
     c.wpn_erase_loops = True
+    # Not in the paper (issue 23): A*-trace-h adds trace_pull times a cell's octile
+    # distance to the view kernel's single-shot trace to its estimate. Chosen on dev
+    # (benchmarks/trace_heuristic.py): every pull tried is dominated by the front, 0.25
+    # the least.
+    c.trace_pull = 0.25
     # The report's front: WPN over these loop settings, (wpn_max_it, wpn_waypoint_every,
     # wpn_legal_moves_only) each; the paper's loop first.
     c.front_wpn_loops = ((10, 10, False), (20, 10, True), (40, 10, True), (80, 10, True),

@@ -3,7 +3,8 @@
 :mod:`.registry` maps names to planners (:func:`get_planner`); :mod:`.search` holds the
 classic searches, :mod:`.kernels` the LSTM kernels' single-shot and waypoint planners,
 :mod:`.vin` and :mod:`.mpnet` the VIN and MPNet baselines, :mod:`.vin_heuristic` A* with
-the VIN's calibrated values as its heuristic (``A*-VIN-h``). Every planner returns a
+the VIN's calibrated values as its heuristic (``A*-VIN-h``), :mod:`.trace_heuristic` A*
+pulled towards the view kernel's trace (``A*-trace-h``). Every planner returns a
 :class:`~wpn_jax.outputs.PlannerOutput` (re-exported here).
 """
 
@@ -40,6 +41,11 @@ from wpn_jax.planners.search import (
     as_query_batch,
     search_planner,
 )
+from wpn_jax.planners.trace_heuristic import (
+    trace_distances,
+    trace_estimates,
+    trace_heuristic_planner,
+)
 from wpn_jax.planners.vin import per_size_vin_weights, vin_planner, vin_policy
 from wpn_jax.planners.vin_heuristic import (
     Calibration,
@@ -57,5 +63,6 @@ __all__ = ["FRONT", "LEARNED", "OPTIONAL_FIELDS", "OWN_WEIGHTS", "OWN_WEIGHTS_NA
            "config_bag", "default_options", "distinct_cells", "fit_calibration",
            "get_planner", "kernel_planner", "load_bag", "load_calibration", "mpnet_planner",
            "own_weights_name", "per_size_vin_weights", "save_calibration", "search_planner",
-           "timed_rollout", "trace_output", "vin_heuristic_maps", "vin_heuristic_planner",
+           "timed_rollout", "trace_distances", "trace_estimates", "trace_heuristic_planner",
+           "trace_output", "vin_heuristic_maps", "vin_heuristic_planner",
            "vin_planner", "vin_policy", "vin_values", "waypoint_kernel"]

@@ -5,7 +5,8 @@ A planner takes a batch of maps, starts and goals and returns a
 :class:`~wpn_jax.outputs.PlannerOutput`. ``grids`` is (N, H, W) or one (H, W) map shared
 by all N queries; starts and goals are (N, 2) (row, col). Classic searches need nothing
 else; learned planners are built from trained models (``checkpoint.load_kernels``) by a
-factory registered in ``LEARNED``; VIN, VIN64, MPNet and A*-VIN-h (A* with the
+factory registered in ``LEARNED`` (A*-trace-h too: A* pulled towards the view kernel's
+trace); VIN, VIN64, MPNet and A*-VIN-h (A* with the
 per-size VIN's calibrated values as heuristic) find their own weights in ``weights/``. A
 planner's ``seconds`` leave out JAX compilation (done ahead of the timed part):
 compiling is once per shape, planning is per query.
@@ -22,6 +23,7 @@ from wpn_jax.outputs import Planner
 from wpn_jax.planners.kernels import _bagging, _needs, _wpn, kernel_planner
 from wpn_jax.planners.mpnet import mpnet_planner
 from wpn_jax.planners.search import PLANNERS
+from wpn_jax.planners.trace_heuristic import trace_heuristic_planner
 from wpn_jax.planners.vin import per_size_vin_weights, vin_planner
 from wpn_jax.planners.vin_heuristic import vin_heuristic_planner
 
@@ -38,6 +40,8 @@ LEARNED: dict[str, Callable[[dict, object], Planner]] = {
     "WPN-view": functools.partial(_wpn, "WPN-view"),
     "WPN-map": functools.partial(_wpn, "WPN-map"),
     "VIN": lambda k, o: vin_planner(k.get("vin"), steps_per_side=o.steps_per_side),
+    "A*-trace-h": lambda k, o: trace_heuristic_planner(*_needs(k, "view"), pull=o.trace_pull,
+                                                       steps_per_side=o.steps_per_side),
 }
 # Learned planners that find their own weights, not a config's kernels: these in
 # weights/<name>, and per map size VIN (without a "vin" model given) and A*-VIN-h (the
