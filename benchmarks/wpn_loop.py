@@ -10,7 +10,9 @@ with the mixed64 config's eval section, whose split is dev), its first ``--maps`
 Planners, side by side on the same queries: the classic front (A*, WA*-1.25 ... WA*-10,
 GBFS) and WPN (the config's bag, or the ``--bag-models`` kernels of its bag's
 weights) with each ``--loops`` setting ``MAX_IT/EVERY``, a
-trailing ``p`` for the kernels' own greedy moves (the paper's; else legal moves only).
+trailing ``p`` for the kernels' own greedy moves (the paper's; else legal moves only),
+``cT`` for waypoints chosen by confidence (``LoopOptions.min_confidence`` T: "80/80c0.7"
+is WPN-confident's loop).
 Each row: search % and path excess % with 95% bootstrap intervals, time per query, the
 kernel's reach, and its place against the front at its path excess (``report.placements``:
 the search gap to the front with its paired interval).
@@ -29,10 +31,13 @@ DEFAULT_LOOPS = ("10/10p", "10/10", "20/10", "40/10", "40/6", "80/10", "80/6", "
 
 def parse_loop(text: str) -> dict:
     """"80/6" -> max_it 80, a waypoint every 6 steps, legal moves only; "10/10p" the
-    kernels' own greedy moves (the paper's)."""
+    kernels' own greedy moves (the paper's); "80/80c0.7" rollouts that stop where the
+    greedy move's probability is below 0.7."""
+    text, _, confidence = text.partition("c")
     paper = text.endswith("p")
     max_it, every = (int(x) for x in text.rstrip("p").split("/"))
-    return dict(max_it=max_it, waypoint_every=every, legal_moves_only=not paper)
+    return dict(max_it=max_it, waypoint_every=every, legal_moves_only=not paper,
+                min_confidence=float(confidence) if confidence else None)
 
 
 def main() -> None:

@@ -331,6 +331,24 @@ def test_legal_moves_read_from_the_rays_follow_the_movement_rule():
                 assert allowed[r, c].tolist() == want, (seen is None, b, r, c)
 
 
+def sure_for_three_steps(params, carry, feats):
+    """East with a probability near 1 for 3 steps, then every move at 1/8."""
+    logits = jnp.where((carry < 3)[:, None], 20.0 * one_hot(E, feats.shape[0]), 0.0)
+    return carry + 1, logits
+
+
+def test_a_kernel_stops_where_it_is_unsure():
+    grids, starts, goals = open_grid(3, 9), cells((1, 0)), cells((1, 8))
+    sure = rollout.rollout_body(sure_for_three_steps, None, counter(1), grids, starts, goals,
+                                max_steps=6, min_confidence=0.5)
+    assert np.asarray(sure.trace)[0, :, 1].tolist() == [0, 1, 2, 3, 3, 3, 3]
+    assert int(sure.steps[0]) == 3 and not sure.reached[0] and not sure.stuck[0]
+    assert np.asarray(sure.actions)[0].tolist() == [E, E, E, -1, -1, -1]
+    plain = rollout.rollout_body(sure_for_three_steps, None, counter(1), grids, starts, goals,
+                                 max_steps=6)
+    assert int(plain.steps[0]) == 6  # without the option, the uniform logits still move
+
+
 def test_compiles_once_per_shape():
     traced_step = chex.assert_max_traces(n=1)(oscillate_step)
     rng = np.random.default_rng(0)

@@ -288,6 +288,11 @@ def test_planners_erase_loops_as_the_config_says(kernels):
         assert loop == wpn.LoopOptions(max_it=options.wpn_max_it, erase_loops=erase,
                                        waypoint_every=options.wpn_waypoint_every,
                                        legal_moves_only=options.wpn_legal_moves_only)
+        kernel, loop = planners.waypoint_kernel("WPN-confident", own, options)
+        assert loop == wpn.LoopOptions(max_it=options.wpn_max_it, erase_loops=erase,
+                                       legal_moves_only=options.wpn_legal_moves_only,
+                                       min_confidence=options.wpn_min_confidence)
+        assert len(kernel.members) == 1  # the bag given
     options.update(config.PAPER_WPN_LOOP)  # names fields the config has
     _, loop = planners.waypoint_kernel("WPN", own, options)
     assert loop == wpn.LoopOptions(max_it=10, waypoint_every=10, legal_moves_only=False,
@@ -300,6 +305,28 @@ def test_max_waypoints_bounds_the_loop(kernels):
                          max_it=1, max_waypoints=2)
     assert res.waypoints[0].tolist() == [[0, 1], [0, 2]]
     assert res.success[0] and not res.kernel_reached[0] and res.length[0] == 7
+
+
+def test_waypoints_by_confidence(kernels):
+    """The hand-made kernel's greedy move has a probability of about 0.25 (a softmax of
+    cosines): above 0.1 it is always sure (the loop is the one without the option), below
+    0.5 never (no waypoint: the final A* plans from the start, optimal)."""
+    grid = np.zeros((2, 8, 8), bool)
+    grid[1, 1:7, 4] = True
+    starts, goals = np.array([[0, 0], [3, 0]]), np.array([[7, 7], [3, 7]])
+    plain = wpn.plan_batch(kernels["towards"], grid, starts, goals, max_it=4)
+    sure = wpn.plan_batch(kernels["towards"], grid, starts, goals, max_it=4, min_confidence=0.1)
+    for field in ("success", "length", "path", "waypoints", "num_waypoints", "expanded",
+                  "kernel_reached", "touched"):
+        np.testing.assert_array_equal(getattr(sure, field), getattr(plain, field))
+    unsure = wpn.plan_batch(kernels["towards"], grid, starts, goals, max_it=4,
+                            min_confidence=0.5)
+    assert unsure.num_waypoints.tolist() == [0, 0] and not unsure.kernel_reached.any()
+    assert unsure.length.tolist() == pytest.approx([dijkstra(g, s, t) for g, s, t in
+                                                    zip(grid, starts, goals, strict=True)])
+    for bad in (0, 1.5, True, "0.5"):
+        with pytest.raises(PlanningInputError, match="min_confidence must be a number"):
+            wpn.LoopOptions(max_it=4, min_confidence=bad)
 
 
 def test_unreachable_goal_fails_with_infinite_length(kernels):

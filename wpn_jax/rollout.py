@@ -133,7 +133,8 @@ def _freeze(active, new, old):
 def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
                  max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
                  dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
-                 legal_moves_only: bool = False, rays=None, num_steps=None) -> RolloutResult:
+                 legal_moves_only: bool = False, rays=None, num_steps=None,
+                 min_confidence: float | None = None) -> RolloutResult:
     """The pure, unchecked body of :func:`rollout` (jit it yourself, or call ``rollout``).
     ``rays``: :func:`wpn_jax.features.ray_tables` of these ``grids`` and ``known`` with
     this ``ray_cap`` (when several rollouts share them), built here when not given.
@@ -142,7 +143,13 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
     that one compiled program serves every rollout length up to ``max_steps`` (the
     waypoint loop's ``max_it`` sweep). The buffers keep ``max_steps`` steps: every map
     stops after ``num_steps`` (its cell repeats in the rest of the trace, actions -1), and
-    the steps before are those of a rollout with ``max_steps = num_steps``."""
+    the steps before are those of a rollout with ``max_steps = num_steps``.
+
+    ``min_confidence`` (a Python float in (0, 1], or None; not in the paper): a map whose
+    greedy move has a softmax probability below it (of the logits the move is taken
+    from, after ``legal_moves_only``'s mask) stops where it is, before that move, as if
+    stuck: the kernel hands over where it is unsure (the waypoint loop's
+    ``LoopOptions.min_confidence``)."""
     grids = jnp.asarray(grids, bool)
     starts = jnp.asarray(starts, jnp.int32)
     goals = jnp.asarray(goals, jnp.int32)
@@ -193,14 +200,17 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
             moved = jnp.where(legal[:, None], state.cell + deltas[action], state.cell)
         else:
             moved = move_fn(grids, state.cell, action, *extra)
-        active = ~state.done
+        active, done = ~state.done, state.done
+        if min_confidence is not None:  # unsure maps stop before the move (NaN: no legal one)
+            unsure = active & ~(jax.nn.softmax(logits, axis=-1).max(axis=-1) >= min_confidence)
+            active, done = active & ~unsure, done | unsure
         cell = jnp.where(active[:, None], moved, state.cell)
         flat = cell[:, 0] * width + cell[:, 1]
         visited = state.visited.at[:, t + 1].set(jnp.where(active, flat, -1))
         reached = active & jnp.all(cell == goals, axis=1)
         count = jnp.sum(visited == flat[:, None], axis=1)
         stuck = active & ~reached & (count >= stuck_visits)
-        new = _State(cell=cell, visited=visited, done=state.done | reached | stuck,
+        new = _State(cell=cell, visited=visited, done=done | reached | stuck,
                      reached=state.reached | reached, stuck=state.stuck | stuck,
                      steps=state.steps + active.astype(jnp.int32),
                      carry=_freeze(active, new_carry, state.carry))

@@ -107,11 +107,11 @@ def bag_kernel(kernels, models):
 
 def waypoint_kernel(name: str, kernels: dict, options) -> tuple[wpn.GlobalKernel, LoopOptions]:
     """(global kernel, loop options) of the waypoint planner ``name`` as the config's
-    ``eval`` section ``options`` sets them: WPN the config's bag (:func:`config_bag`,
-    ``bag_models`` of each set), WPN-view / WPN-map one kernel;
+    ``eval`` section ``options`` sets them: WPN and WPN-confident the config's bag
+    (:func:`config_bag`, ``bag_models`` of each set), WPN-view / WPN-map one kernel;
     :meth:`wpn.LoopOptions.from_config` gives the loop."""
     loop = LoopOptions.from_config(options, name)
-    if name == "WPN":
+    if name in ("WPN", "WPN-confident"):
         return bag_kernel({"bag": config_bag(kernels, options)}, options.bag_models), loop
     return {"WPN-view": _view, "WPN-map": _map}[name](kernels), loop
 

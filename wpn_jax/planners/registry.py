@@ -39,6 +39,7 @@ LEARNED: dict[str, Callable[[dict, object], Planner]] = {
     "WPN": functools.partial(_wpn, "WPN"),
     "WPN-view": functools.partial(_wpn, "WPN-view"),
     "WPN-map": functools.partial(_wpn, "WPN-map"),
+    "WPN-confident": functools.partial(_wpn, "WPN-confident"),
     "VIN": lambda k, o: vin_planner(k.get("vin"), steps_per_side=o.steps_per_side),
     "A*-trace-h": lambda k, o: trace_heuristic_planner(*_needs(k, "view"), pull=o.trace_pull,
                                                        steps_per_side=o.steps_per_side),

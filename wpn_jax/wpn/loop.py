@@ -49,7 +49,10 @@ class LoopOptions:
     ``legal_moves_only``: the kernels take their greedy move among those that would not be
     refused (``rollout.rollout``). ``max_waypoints`` (default H*W: no extra bound, since
     waypoints never repeat). ``erase_loops=False`` joins the segments as the paper does,
-    loops kept.
+    loops kept. ``min_confidence`` (in (0, 1], default None; not in the paper): a member's
+    rollout stops where its greedy move's probability falls below it
+    (``rollout.rollout_body``), so the trace's end, a waypoint, is where the kernel is
+    unsure: waypoints chosen by confidence, not every fixed number of steps.
     """
 
     max_it: int
@@ -58,6 +61,7 @@ class LoopOptions:
     max_waypoints: int | None = None
     erase_loops: bool = True
     max_it_bound: int | None = None
+    min_confidence: float | None = None
 
     def __post_init__(self):
         max_it = check_int("max_it", self.max_it, 1)
@@ -80,17 +84,31 @@ class LoopOptions:
         object.__setattr__(self, "legal_moves_only",
                            check_bool("legal_moves_only", self.legal_moves_only))
         object.__setattr__(self, "erase_loops", check_bool("erase_loops", self.erase_loops))
+        confidence = self.min_confidence
+        if confidence is not None and not (isinstance(confidence, (int, float))
+                                           and not isinstance(confidence, bool)
+                                           and 0 < confidence <= 1):
+            raise PlanningInputError(f"min_confidence must be a number in (0, 1] or None, "
+                                     f"got {confidence!r}")
+        object.__setattr__(self, "min_confidence",
+                           None if confidence is None else float(confidence))
 
     @classmethod
     def from_config(cls, options, planner: str = "WPN") -> LoopOptions:
         """The loop of waypoint planner ``planner`` as a config's ``eval`` section sets it:
         WPN (the bag) ``wpn_max_it``, ``wpn_waypoint_every`` and ``wpn_legal_moves_only``;
+        WPN-confident (the bag) the same but the end cell alone as the waypoint, rollouts
+        stopping below ``wpn_min_confidence``;
         WPN-view / WPN-map (one kernel; also the partial-map robots) ``wpn_kernel_max_it``
         and the paper's loop otherwise; loops erased unless ``wpn_erase_loops`` is False."""
         if planner == "WPN":
             return cls(max_it=options.wpn_max_it, waypoint_every=options.wpn_waypoint_every,
                        legal_moves_only=options.wpn_legal_moves_only,
                        erase_loops=options.wpn_erase_loops)
+        if planner == "WPN-confident":  # the end cell alone, where the kernels are unsure
+            return cls(max_it=options.wpn_max_it, legal_moves_only=options.wpn_legal_moves_only,
+                       erase_loops=options.wpn_erase_loops,
+                       min_confidence=options.wpn_min_confidence)
         return cls(max_it=options.wpn_kernel_max_it, erase_loops=options.wpn_erase_loops)
 
     def static(self, height: int, width: int) -> dict:
@@ -99,6 +117,7 @@ class LoopOptions:
         every = None if self.waypoint_every == self.max_it else self.waypoint_every
         return dict(max_it_bound=self.max_it_bound, waypoint_every=every,
                     legal_moves_only=self.legal_moves_only, erase_loops=self.erase_loops,
+                    min_confidence=self.min_confidence,
                     max_waypoints=(height * width if self.max_waypoints is None
                                    else self.max_waypoints))
 
@@ -170,7 +189,7 @@ def _trace_steps(max_it, max_it_bound: int, waypoint_every: int | None):
 
 
 def _propose(groups, latents, maps, cur, goals, known, active, rolled, steps, max_it,
-             max_it_bound, legal_moves_only, rays):
+             max_it_bound, legal_moves_only, rays, min_confidence):
     """The bag's trace cells at ``steps`` (K,) (:func:`_trace_steps`) from every active
     map's current cell, (B, K, 2) (other maps get cur), and ``rolled`` (B, H, W) with
     every member's trace cells of the active maps added. The members roll out ``max_it``
@@ -192,7 +211,7 @@ def _propose(groups, latents, maps, cur, goals, known, active, rolled, steps, ma
             traces = _member_traces(groups, lats, pick(maps), pick(cur), pick(goals),
                                     None if known is None else pick(known), max_it_bound,
                                     legal_moves_only, rays.take(idx) if size < num_maps else rays,
-                                    num_steps=max_it)
+                                    num_steps=max_it, min_confidence=min_confidence)
             win = bag_winner(traces, pick(goals))
             nxt = traces[win[:, None], jnp.arange(size)[:, None], steps[None]]
             rows = jnp.where(valid, idx, num_maps)  # num_maps: out of bounds, dropped
@@ -286,7 +305,8 @@ def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _L
 
 
 def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_limit, *,
-               max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only):
+               max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only,
+               min_confidence):
     """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place)."""
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
@@ -307,7 +327,7 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
     def body(s: _LoopState):
         proposed, rolled = _propose(groups, latents, maps, s.cur, goals, known, s.active,
                                     s.rolled, steps, max_it, max_it_bound, legal_moves_only,
-                                    rays)
+                                    rays, min_confidence)
         segments, s = _chain(s.replace(rolled=rolled), proposed, goals, num_steps,
                              max_waypoints)
         res = astar.plan_segments_callback(grid_bits, (height, width), segments.starts,
@@ -335,7 +355,8 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
 
 
 _loop = jax.jit(_loop_body, static_argnames=("max_it_bound", "max_waypoints", "erase_loops",
-                                             "waypoint_every", "legal_moves_only"))
+                                             "waypoint_every", "legal_moves_only",
+                                             "min_confidence"))
 
 
 def cache_size() -> int:
