@@ -266,43 +266,54 @@ def test_partial_and_ablation_on_two_workers_give_the_local_rows(client):
     assert max(s.stop - s.start for s in partial_shards) <= 4
 
 
-def test_the_figures_runs_are_computed_on_the_workers_and_drawn_the_same(client, tmp_path):
-    from PIL import Image
-
+@pytest.fixture(scope="module")
+def two_thread_runs(tmp_path_factory):
+    """WPN-view (the waypoint figure) beside A* and GBFS on the generalized sets, and
+    A*+frontier robots, with figures: first on one worker of two threads, then in this
+    process. The worker's threads get shards of different programs; waypoint loops (host
+    callbacks) run one at a time in the process (two at once hung a 2-thread XLA pool).
+    One run for the two tests below: apart, each compiled the waypoint loops on fresh
+    workers and in this process again."""
     from wpn_jax import wpn
     from wpn_jax.checkpoint import WEIGHTS_DIR
 
-    # WPN-view on the generalized sets (the waypoint figure) and A*+frontier robots.
-    run = _run(planner_names=("A*", "WPN-view"), suites=("generalized", "partial"),
+    figures = tmp_path_factory.mktemp("figures")
+    run = _run(planner_names=("A*", "GBFS", "WPN-view"), suites=("generalized", "partial"),
                weights=WEIGHTS_DIR / "house64", partial_size=16, quick_partial_maps=3,
                quick_partial_planners=("A*+frontier",))
     compiled = wpn.cache_size()
-    distributed.evaluate(run, client=client, progress=False, figures_dir=tmp_path / "spread")
-    # The driver compiled no waypoint loop: the workers ran what the figures draw.
-    assert wpn.cache_size() == compiled
-    distributed.evaluate(run, progress=False, figures_dir=tmp_path / "local")
-    names = sorted(p.name for p in (tmp_path / "local").glob("*.png"))
-    assert names == sorted(p.name for p in (tmp_path / "spread").glob("*.png"))
+    with distributed.connect(workers=1, threads_per_worker=2) as client:
+        threads = list(client.nthreads().values())
+        spread = distributed.evaluate(run, client=client, progress=False,
+                                      figures_dir=figures / "spread")
+    driver_compiled = wpn.cache_size() - compiled
+    local = distributed.evaluate(run, progress=False, figures_dir=figures / "local")
+    return SimpleNamespace(threads=threads, spread=spread, local=local, figures=figures,
+                           driver_compiled=driver_compiled)
+
+
+def test_the_figures_runs_are_computed_on_the_workers_and_drawn_the_same(two_thread_runs):
+    from PIL import Image
+
+    runs = two_thread_runs
+    # The driver compiled no waypoint loop: the worker ran what the figures draw.
+    assert runs.driver_compiled == 0
+    names = sorted(p.name for p in (runs.figures / "local").glob("*.png"))
+    assert names == sorted(p.name for p in (runs.figures / "spread").glob("*.png"))
     assert {"generalized-8x8.png", "generalized-16x16.png", "partial-16x16.png"} <= set(names)
     for name in names:
-        here, there = (np.asarray(Image.open(tmp_path / d / name).convert("RGB"))
+        here, there = (np.asarray(Image.open(runs.figures / d / name).convert("RGB"))
                        for d in ("local", "spread"))
         np.testing.assert_array_equal(here, there, err_msg=name)
 
 
-def test_a_worker_of_two_threads_gives_the_local_rows():
-    from wpn_jax.checkpoint import WEIGHTS_DIR
-
-    # Its two threads get shards of different programs; waypoint loops (host callbacks)
-    # run one at a time in the process (two at once hung a 2-thread XLA pool).
-    run = _run(planner_names=("A*", "GBFS", "WPN-view"), suites=("generalized", "large"),
-               weights=WEIGHTS_DIR / "house64")
-    local = distributed.evaluate(run, progress=False)
-    with distributed.connect(workers=1, threads_per_worker=2) as client:
-        assert list(client.nthreads().values()) == [2]
-        spread = distributed.evaluate(run, client=client, progress=False)
-    assert _without_times(spread.rows) == _without_times(local.rows)
-    assert {r["planner"] for r in local.rows} == {"A*", "GBFS", "WPN-view"}
+def test_a_worker_of_two_threads_gives_the_local_rows(two_thread_runs):
+    runs = two_thread_runs
+    assert runs.threads == [2]
+    assert _without_times(runs.spread.rows) == _without_times(runs.local.rows)
+    assert {r["planner"] for r in runs.local.rows if r["suite"] == "generalized"} == {
+        "A*", "GBFS", "WPN-view"}
+    assert "A*+frontier" in {r["planner"] for r in runs.local.rows if r["suite"] == "partial"}
 
 
 def test_a_sets_time_comes_from_its_warm_shards():

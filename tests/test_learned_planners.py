@@ -2,20 +2,16 @@
 running them; the models are the smoke run's (tests/conftest.py)."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+from test_eval import _main as eval_main
 
 from wpn_jax import astar, benchmark, maps, planners
 from wpn_jax.checkpoint import load_kernels
 from wpn_jax.config import load_config
 from wpn_jax.errors import MissingWeightsError, PlanningInputError
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -113,26 +109,21 @@ def test_learned_planners_need_their_models(kernels):
 
 
 def test_eval_runs_the_learned_planners_from_weights(smoke_run, tmp_path):
+    # eval.py's main in this process: no interpreter start, the kernels compiled above.
     root, _, _ = smoke_run
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "eval.py"), "--config", "smoke", "--quick", "--suite",
-         "generalized", "--planner", "A*", "--planner", "view", "--planner", "map",
-         "--weights", str(root / "weights"), "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    assert eval_main("--config", "smoke", "--quick", "--suite", "generalized", "--planner",
+                     "A*", "--planner", "view", "--planner", "map", "--weights",
+                     str(root / "weights"), "--out", str(tmp_path)) == 0
     rows = json.loads((tmp_path / "results.json").read_text())
     assert {(r["maps"], r["planner"]) for r in rows} == {
         (m, p) for m in ("8x8", "16x16") for p in ("A*", "view", "map")}
     assert str(root / "weights") in (tmp_path / "results.md").read_text()
 
 
-def test_eval_without_weights_is_a_clear_error(tmp_path):
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "eval.py"), "--config", "smoke", "--quick", "--planner",
-         "view", "--weights", str(tmp_path / "none"), "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 2 and "Traceback" not in done.stderr
-    assert f"no trained weights in {tmp_path / 'none'}" in done.stderr
+def test_eval_without_weights_is_a_clear_error(tmp_path, capsys):
+    assert eval_main("--config", "smoke", "--quick", "--planner", "view", "--weights",
+                     str(tmp_path / "none"), "--out", str(tmp_path)) == 2
+    assert f"no trained weights in {tmp_path / 'none'}" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["view", "map", "WPN-view", "bagging"])
