@@ -117,4 +117,3 @@ def trace_heuristic_planner(model, *, pull: float, steps_per_side: float = 2.0) 
         return search_output(result, starts, goals, seconds, touched=touched)
 
     return plan
-
