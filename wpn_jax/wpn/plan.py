@@ -115,13 +115,15 @@ def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
 
 
 def _waypoint_list(order, count, width):
-    """(N, K, 2) waypoints in order from the (N, H, W) order map, padded with -1."""
+    """(N, K, 2) waypoints in order from the (N, H, W) order map, padded with -1: the
+    k-th waypoint is the one cell of rank k (ranks 1 to count, each once), so the ranks
+    place the cells without sorting the maps."""
     k = max(int(count.max()), 1)
     flat = order.reshape(len(order), -1)
-    rank = np.where(flat >= 1, flat, np.iinfo(np.int32).max)
-    idx = np.argsort(rank, axis=1, kind="stable")[:, :k]
-    cells = np.stack([idx // width, idx % width], axis=-1).astype(np.int32)
-    return np.where((np.arange(k)[None] < count[:, None])[..., None], cells, -1)
+    query, cell = np.nonzero(flat >= 1)
+    waypoints = np.full((len(order), k, 2), -1, np.int32)
+    waypoints[query, flat[query, cell] - 1] = np.stack([cell // width, cell % width], -1)
+    return waypoints
 
 
 def _joined_paths(grids, starts, waypoints, count, final, max_it):
