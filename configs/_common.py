@@ -113,7 +113,8 @@ def eval_config() -> ml_collections.ConfigDict:
     # Not in the paper (issue 23): WPN-confident is WPN's bag with rollouts of wpn_max_it
     # steps that stop where the greedy move's probability falls below wpn_min_confidence,
     # the end cell the waypoint. Chosen on dev (benchmarks/wpn_loop.py --loops 80/80c0.3
-    # 80/80c0.5 80/80c0.7): dominated by the front at each, 0.7 the least.
+    # 80/80c0.5 80/80c0.7): dominated by the front at each; 0.7 the least by point
+    # estimate (its interval overlaps 0.5's).
     c.wpn_min_confidence = 0.7
     # Not in the paper (issue 23): A*-trace-h adds trace_pull times a cell's octile
     # distance to the view kernel's single-shot trace to its estimate. Chosen on dev

@@ -21,10 +21,10 @@ from wpn_jax.planners.search import as_query_batch
 from wpn_jax.wpn import LoopOptions
 
 
-def timed_rollout(make_policy, grids, starts, goals, max_steps: int) -> PlannerOutput:
-    """A single-shot planner's output: ``make_policy() -> (step_fn, params, carry)`` (its
-    compiled parts compiled ahead by the caller) timed, then one greedy rollout, compiled
-    ahead and timed."""
+def timed_trace(make_policy, grids, starts, goals, max_steps: int):
+    """(traces (N, T + 1, 2), seconds) of one greedy rollout of ``make_policy() ->
+    (step_fn, params, carry)`` (its compiled parts compiled ahead by the caller): the
+    policy's making and the rollout timed, the rollout compiled ahead."""
     began = time.perf_counter()
     step_fn, params, carry = jax.block_until_ready(make_policy())
     seconds = time.perf_counter() - began
@@ -32,7 +32,13 @@ def timed_rollout(make_policy, grids, starts, goals, max_steps: int) -> PlannerO
     began = time.perf_counter()
     result = jax.block_until_ready(
         rollout.rollout(step_fn, params, carry, grids, starts, goals, max_steps=max_steps))
-    return trace_output(result.trace, goals, seconds + time.perf_counter() - began)
+    return result.trace, seconds + time.perf_counter() - began
+
+
+def timed_rollout(make_policy, grids, starts, goals, max_steps: int) -> PlannerOutput:
+    """A single-shot planner's output: :func:`timed_trace`'s rollout as the path."""
+    trace, seconds = timed_trace(make_policy, grids, starts, goals, max_steps)
+    return trace_output(trace, goals, seconds)
 
 
 def kernel_planner(model, cae=None, *, steps_per_side: float = 2.0) -> Planner:

@@ -19,14 +19,14 @@ from __future__ import annotations
 import math
 import time
 
-import jax
 import numpy as np
 from numba import njit
 
-from wpn_jax import astar, rollout
+from wpn_jax import astar
 from wpn_jax.errors import PlanningInputError
 from wpn_jax.models import kernel_policy
 from wpn_jax.outputs import Planner, PlannerOutput
+from wpn_jax.planners.kernels import timed_trace
 from wpn_jax.planners.search import search_output
 from wpn_jax.planners.vin import checked_queries
 
@@ -102,15 +102,14 @@ def trace_heuristic_planner(model, *, pull: float, steps_per_side: float = 2.0) 
         grids, starts, goals = checked_queries(grids, starts, goals)
         n, h, w = grids.shape
         max_steps = max(1, int(steps_per_side * (h + w)))
-        step_fn, params, carry = kernel_policy(model, grids)
-        rollout.precompile(step_fn, params, carry, grids, starts, goals, max_steps=max_steps)
+        traces, seconds = timed_trace(lambda: kernel_policy(model, grids), grids, starts,
+                                      goals, max_steps)
+        traces = np.asarray(traces)
         began = time.perf_counter()
-        traces = np.asarray(jax.block_until_ready(rollout.rollout(
-            step_fn, params, carry, grids, starts, goals, max_steps=max_steps).trace))
         estimates = trace_estimates(traces, goals, (h, w), pull)
         result = astar.plan_batch(grids, starts, goals, heuristic=estimates, max_path_len=0,
                                   return_masks=True)
-        seconds = time.perf_counter() - began
+        seconds += time.perf_counter() - began
         stepped = np.zeros((n, h, w), np.bool_)
         stepped[np.arange(n)[:, None], traces[..., 0], traces[..., 1]] = True
         touched = (stepped | result.expanded_mask).sum(axis=(1, 2))
