@@ -195,10 +195,10 @@ def write_report(path: Path, made: report.Report, header: str, began_on: str,
                       + "\n")
 
 
-def extra_runs(config, names, args, weights, out: Path, client) -> tuple[dict, dict, dict]:
-    """The report's other evaluations: WPN over its loop settings, the replicate test
-    seeds and the paper-faithful waypoint planners, each with its own shard store under
-    ``out``."""
+def extra_runs(config, names, args, weights, out: Path, client) -> dict[str, dict]:
+    """The report's other evaluations (the fields of :class:`wpn_jax.report.Report`):
+    WPN over its loop settings, the replicate test seeds, the paper-faithful waypoint
+    planners and the research planners, each with its own shard store under ``out``."""
     def evaluate(run, name):
         store = distributed.ShardStore(out / "report-shards" / name, run, resume=args.resume)
         return distributed.evaluate(run, client=client, store=store,
@@ -212,7 +212,11 @@ def extra_runs(config, names, args, weights, out: Path, client) -> tuple[dict, d
                 distributed.faithful_runs(config, args.suite or list(benchmark.SUITES),
                                           quick=args.quick, weights=weights,
                                           shard_size=args.shard_size).items()}
-    return front, seeds, faithful
+    research = {label: evaluate(run, label) for label, run in distributed.research_runs(
+        config, args.suite or list(benchmark.SUITES), quick=args.quick, weights=weights,
+        shard_size=args.shard_size).items()}
+    return {"front": front, "replicates": seeds, "faithful": faithful,
+            "research": research.get("research")}
 
 
 def run_task(run, out: Path, task: tuple[int, int], args) -> int:
@@ -311,9 +315,8 @@ def main(argv: list[str]) -> int:
                                           figures_dir=out / "figures",
                                           progress=cli.progress_wanted(args))
             if args.report is not None:
-                front, seeds, faithful = extra_runs(config, names, args, weights, out, client)
-                made = report.Report(config, result, front, seeds, distributed.latency(run),
-                                     faithful)
+                made = report.Report(config, result, latencies=distributed.latency(run),
+                                     **extra_runs(config, names, args, weights, out, client))
     except WpnError as err:
         print(f"eval.py: error: {err}", file=sys.stderr)
         return 2

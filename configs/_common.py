@@ -121,6 +121,11 @@ def eval_config() -> ml_collections.ConfigDict:
     # (benchmarks/trace_heuristic.py): every pull tried is dominated by the front, 0.25
     # the least.
     c.trace_pull = 0.25
+    # The report's research planners (issue 23, not in the paper): each direction that
+    # tried to get beyond the classic front, on the test split of every full-map suite,
+    # placed against the front of each set beside WPN with a view + map bag (the faithful
+    # run's). Their settings were chosen on dev (above; benchmarks/README.md).
+    c.research_planners = ("A*-VIN-h", "A*-trace-h", "WPN-confident")
     # The report's front: WPN over these loop settings, (wpn_max_it, wpn_waypoint_every,
     # wpn_legal_moves_only) each; the paper's loop first.
     c.front_wpn_loops = ((10, 10, False), (20, 10, True), (40, 10, True), (80, 10, True),

@@ -45,6 +45,7 @@ from wpn_jax.distributed.report_runs import (
     latency,
     loop_label,
     replicate_runs,
+    research_runs,
 )
 from wpn_jax.distributed.scheduler import (
     CONNECT_TIMEOUT_S,
@@ -81,6 +82,7 @@ __all__ = [
     "compute_shard", "connect", "enable_compile_cache", "evaluate", "figure_run", "FAITHFUL",
     "faithful_runs", "front_runs",
     "gather_rows", "kernels", "latency", "loop_label", "missing", "plan_shards", "query_set",
-    "replicate_runs", "run_planner", "check_complete", "missing_shards", "parse_task",
+    "replicate_runs", "research_runs", "run_planner", "check_complete", "missing_shards",
+    "parse_task",
     "run_task", "task_shards", "save_figures", "suite_sets", "untrained"
 ]

@@ -60,6 +60,17 @@ def faithful_runs(config, suites, *, quick: bool, weights, shard_size) -> dict:
             for label, (fields, names) in FAITHFUL.items()}
 
 
+def research_runs(config, suites, *, quick: bool, weights, shard_size) -> dict:
+    """{"research": RunSpec}: ``eval.research_planners`` on the full-map ``suites`` (none
+    when either is empty)."""
+    full_map = _full_map(suites)
+    names = tuple(config.eval.research_planners)
+    if not full_map or not names:
+        return {}
+    return {"research": RunSpec.make(config, names, full_map, quick=quick, weights=weights,
+                                     shard_size=shard_size)}
+
+
 def replicate_runs(config, names, *, quick: bool, weights, shard_size) -> dict:
     """{seed: RunSpec}: the generalized 64x64 set on each of ``eval.test_replicate_seeds``
     with every planner of the run."""
