@@ -4,6 +4,7 @@ of optimal length 10, so a planner that expands ``e`` cells and returns length `
 searches e% of the cells at (l - 10) * 10% path excess."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
@@ -66,8 +67,6 @@ def test_target_check_against_gbfs_and_astar_worked_out_by_hand():
 
 
 def test_research_section_places_the_directions_and_renames_the_stronger_bag():
-    config = load_config("mixed64")
-    config.eval.research_planners = ("A*-trace-h",)
     city = [_outcome(name, e, length, suite="large", maps=maps)
             for maps in ("Berlin_0_512", "Paris_0_512")
             for name, e, length in (("A*", 20, 10.0), ("GBFS", 10, 11.0), ("WPN", 12, 11.0))]
@@ -78,9 +77,8 @@ def test_research_section_places_the_directions_and_renames_the_stronger_bag():
                               "maps": "Berlin_0_512", "reason": "untrained"}],
         outcomes=[_outcome("A*-trace-h", 5, 10.5)])
     bag = benchmark.Evaluation([], [], [], outcomes=[_outcome("WPN", 16, 10.5)])
-    made = report.Report(config, main, {}, {}, [], faithful={report.STRONGER_BAG[0]: bag},
-                         research=research)
-    text = "\n".join(report.research_section(made))
+    text = "\n".join(report.research_section(main, research, {report.STRONGER_BAG[0]: bag},
+                                              ("A*-trace-h",)))
     assert "| A*-trace-h | -3.00 [-3.00, -3.00] | -5.00 [-5.00, -5.00] |" in text
     assert "| generalized 64x64 | A*-trace-h |" in text and "beyond the front" in text
     assert "| generalized 64x64 | WPN (view + map bag) |" in text  # 16 - 15 at 5%: +1
@@ -88,5 +86,23 @@ def test_research_section_places_the_directions_and_renames_the_stronger_bag():
     # The large maps pooled per group: WPN's 12% against GBFS's 10% at the same excess.
     assert "| large city (all) | WPN |" in text and "+2.00 [+2.00, +2.00]" in text
     assert "want of weights of that map size: A*-trace-h on Berlin_0_512." in text
-    assert report.research_section(report.Report(config, main, {}, {}, [])) == []
+    assert report.research_section(main, None, {}, ("A*-trace-h",)) == []
 
+
+
+def test_results_md_holds_the_research_section_after_the_latency():
+    config = load_config("mixed64")
+    config.eval.split = "test"
+    config.eval.research_planners = ("A*-trace-h",)
+    outcomes = FRONT + [_outcome("WPN", 12, 11.0)]
+    main = benchmark.Evaluation([benchmark.outcome_row(o) for o in outcomes], [], [],
+                                outcomes=outcomes)
+    research = benchmark.Evaluation([], [], [], outcomes=[_outcome("A*-trace-h", 5, 10.5)])
+    text = report.markdown(report.Report(config, main, {}, {}, [], research=research),
+                           "# Results", [], Path("."))
+    latency, beyond = text.index("## One query alone"), text.index("## Beyond the paper")
+    assert latency < beyond < text.index("# The experiments")
+    assert "| A*-trace-h | -3.00 [-3.00, -3.00] |" in text
+    without = report.markdown(report.Report(config, main, {}, {}, []), "# Results", [],
+                              Path("."))
+    assert "## Beyond the paper" not in without
