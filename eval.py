@@ -200,6 +200,11 @@ def extra_runs(config, names, args, weights, out: Path, client) -> dict[str, dic
     WPN over its loop settings, the replicate test seeds, the paper-faithful waypoint
     planners and the research planners, each with its own shard store under ``out``."""
     def evaluate(run, name):
+        # The runs before hold programs this one does not use (each run builds its own
+        # planners); kept, they exhaust the process's memory mappings.
+        distributed.release_programs()
+        if client is not None:
+            client.run(distributed.release_programs)
         store = distributed.ShardStore(out / "report-shards" / name, run, resume=args.resume)
         return distributed.evaluate(run, client=client, store=store,
                                     progress=cli.progress_wanted(args))

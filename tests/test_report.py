@@ -7,8 +7,10 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from wpn_jax import benchmark, report
+from wpn_jax import benchmark, distributed, report
+from wpn_jax.checkpoint import shipped_weights_dir
 from wpn_jax.config import load_config
 from wpn_jax.outputs import PlannerOutput
 
@@ -106,3 +108,26 @@ def test_results_md_holds_the_research_section_after_the_latency():
     without = report.markdown(report.Report(config, main, {}, {}, []), "# Results", [],
                               Path("."))
     assert "## Beyond the paper" not in without
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="Linux's /proc only")
+def test_released_programs_give_back_their_memory_mappings():
+    # The report's extra runs release the programs of the runs before: each compiled XLA
+    # program holds mappings of its own, and a process has 65,530 by default.
+    def mappings():
+        return len(Path("/proc/self/maps").read_text().splitlines())
+
+    run = distributed.RunSpec.make(load_config("house64"), ("view",), ("generalized",),
+                                   quick=True, weights=shipped_weights_dir() / "house64",
+                                   shard_size=250)
+    distributed.release_programs()
+    before = mappings()
+    plan = distributed.run_planner("view", run)
+    for size in (9, 10):  # a program per map shape
+        grids = np.zeros((2, size, size), bool)
+        plan(grids, np.zeros((2, 2), int), np.full((2, 2), size - 1))
+    del plan
+    grown = mappings() - before
+    assert grown > 100, grown
+    distributed.release_programs()
+    assert mappings() - before < 0.2 * grown, (grown, mappings() - before)

@@ -26,6 +26,7 @@ from wpn_jax.distributed.caches import (
     kernels,
     missing,
     query_set,
+    release_programs,
     run_planner,
     suite_sets,
     untrained,
@@ -82,6 +83,7 @@ __all__ = [
     "compute_shard", "connect", "enable_compile_cache", "evaluate", "figure_run", "FAITHFUL",
     "faithful_runs", "front_runs",
     "gather_rows", "kernels", "latency", "loop_label", "missing", "plan_shards", "query_set",
+    "release_programs",
     "replicate_runs", "research_runs", "run_planner", "check_complete", "missing_shards",
     "parse_task",
     "run_task", "task_shards", "save_figures", "suite_sets", "untrained"

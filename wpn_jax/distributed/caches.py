@@ -4,8 +4,11 @@ weights and planners, which planners have no weights, and JAX's compile cache on
 from __future__ import annotations
 
 import functools
+import gc
 import os
 from pathlib import Path
+
+import jax
 
 from wpn_jax import benchmark, planners
 from wpn_jax.distributed.specs import RunSpec, _eval_config
@@ -69,6 +72,19 @@ def untrained(name: str, run: RunSpec, shape: tuple[int, int]) -> str | None:
     if reason is not None and name not in planners.OWN_WEIGHTS:
         reason += f" (weights: {run.weights})"
     return reason
+
+
+def release_programs() -> None:
+    """Drop this process's planners and JAX's compiled programs in memory. Each compiled
+    XLA program holds memory mappings of its own, and Linux gives a process 65,530 of
+    them by default (``vm.max_map_count``): a process that evaluates run after run (the
+    report's extra runs) ran out of them and crashed. A run's planners are its own
+    (``run_planner`` is keyed by the run), so none is lost; JAX's disk cache serves the
+    programs that are compiled again."""
+    run_planner.cache_clear()
+    _partial_plan_fn.cache_clear()
+    jax.clear_caches()
+    gc.collect()
 
 
 def missing(run: RunSpec) -> list[dict]:
