@@ -85,11 +85,18 @@ def table_cap(shape, ray_cap=50.0):
     return min(max(shape), math.ceil(ray_cap)) + 1
 
 
-# Every kind and every size, each compiled once (compiling is what these tests spend).
+# Every kind and every size, each compiled once (compiling is what these tests spend,
+# 5-13 s a shape). The fast suite keeps one shape per kind, together a map smaller than
+# the ray cap, a non-square one and one past the cap (64 > 50 cells); the other sizes
+# run with -m slow.
+_SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize("kind, shape", [
-    ("uniform", (8, 8)), ("house", (8, 8)), ("block", (16, 16)), ("house", (28, 28)),
-    ("uniform", (64, 64)), ("block", (64, 64)), ("house", (64, 64)), ("block", (20, 48)),
-    ("house", (100, 90)),
+    ("uniform", (8, 8)), ("block", (20, 48)), ("house", (64, 64)),
+    pytest.param("house", (8, 8), marks=_SLOW), pytest.param("block", (16, 16), marks=_SLOW),
+    pytest.param("house", (28, 28), marks=_SLOW), pytest.param("uniform", (64, 64), marks=_SLOW),
+    pytest.param("block", (64, 64), marks=_SLOW), pytest.param("house", (100, 90), marks=_SLOW),
 ])
 def test_equal_to_the_numpy_loop_on_generated_maps(kind, shape):
     batch = maps.generate(jax.random.key(shape[0] + shape[1]), kind, *shape, 6)
