@@ -37,9 +37,17 @@ def local_rows():
     return distributed.evaluate(_run(), progress=False).rows
 
 
+# Pinning is Linux's: elsewhere the workers run unpinned and the pinning test is skipped.
+PINNING = hasattr(os, "sched_setaffinity")
+
+
 @pytest.fixture(scope="module")
 def client():
-    with distributed.connect(workers=2) as c:
+    """Two workers, each pinned to one core where the OS can: one cluster for every test
+    of two workers here (each new one pays two workers' start and compiles). Pinning
+    changes no row (the pinning test checks that), and a worker the nanny restarts after
+    the kill test is pinned again before it takes a task (the pinning test runs later)."""
+    with distributed.connect(workers=2, pin_cores=PINNING) as c:
         yield c
 
 
@@ -278,9 +286,11 @@ def two_thread_runs(tmp_path_factory):
     from wpn_jax.checkpoint import WEIGHTS_DIR
 
     figures = tmp_path_factory.mktemp("figures")
+    # The generalized 8x8 set alone: each set's waypoint loop compiles on the worker and
+    # again here (a program with host callbacks is not in the disk cache), about 10 s each.
     run = _run(planner_names=("A*", "GBFS", "WPN-view"), suites=("generalized", "partial"),
                weights=WEIGHTS_DIR / "house64", partial_size=16, quick_partial_maps=3,
-               quick_partial_planners=("A*+frontier",))
+               quick_partial_planners=("A*+frontier",), quick_sizes=(8,))
     compiled = wpn.cache_size()
     with distributed.connect(workers=1, threads_per_worker=2) as client:
         threads = list(client.nthreads().values())
@@ -300,7 +310,7 @@ def test_the_figures_runs_are_computed_on_the_workers_and_drawn_the_same(two_thr
     assert runs.driver_compiled == 0
     names = sorted(p.name for p in (runs.figures / "local").glob("*.png"))
     assert names == sorted(p.name for p in (runs.figures / "spread").glob("*.png"))
-    assert {"generalized-8x8.png", "generalized-16x16.png", "partial-16x16.png"} <= set(names)
+    assert {"generalized-8x8.png", "partial-16x16.png"} <= set(names)
     for name in names:
         here, there = (np.asarray(Image.open(runs.figures / d / name).convert("RGB"))
                        for d in ("local", "spread"))
@@ -333,23 +343,25 @@ def _threads_cores() -> set[frozenset]:
     return {frozenset(os.sched_getaffinity(int(tid))) for tid in os.listdir("/proc/self/task")}
 
 
-@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="pinning is Linux's")
-def test_workers_pinned_one_core_each_give_the_local_rows_bit_for_bit(local_rows, tmp_path):
+@pytest.mark.skipif(not PINNING, reason="pinning is Linux's")
+def test_workers_pinned_one_core_each_give_the_local_rows_bit_for_bit(client, local_rows,
+                                                                      tmp_path):
     import wpn_jax
 
     run = _run(suites=("generalized",))  # its rows are local_rows' of that suite
     local = [r for r in local_rows if r["suite"] == "generalized"]
     cores = sorted(os.sched_getaffinity(0))
     store = distributed.ShardStore(tmp_path / "shards", run, resume=False)
-    with distributed.connect(workers=2, pin_cores=True) as client:
-        names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
-        pinned = client.run(os.sched_getaffinity, 0)
-        # Round-robin over this process's cores, by worker number; every thread of the
-        # process, not just the one asked, and XLA's pool keeps the callback's 2 threads.
-        assert pinned == {a: {cores[n % len(cores)]} for a, n in names.items()}
-        assert client.run(_threads_cores) == {a: {frozenset(c)} for a, c in pinned.items()}
-        assert set(client.run(wpn_jax.xla_cpu_threads).values()) == {2}
-        spread = distributed.evaluate(run, client=client, store=store, progress=False)
+    client.wait_for_workers(2, timeout=120)  # the one the kill test's nanny restarted
+    names = {a: w["name"] for a, w in client.scheduler_info()["workers"].items()}
+    assert sorted(names.values()) == [0, 1]
+    pinned = client.run(os.sched_getaffinity, 0)
+    # Round-robin over this process's cores, by worker number; every thread of the
+    # process, not just the one asked, and XLA's pool keeps the callback's 2 threads.
+    assert pinned == {a: {cores[n % len(cores)]} for a, n in names.items()}
+    assert client.run(_threads_cores) == {a: {frozenset(c)} for a, c in pinned.items()}
+    assert set(client.run(wpn_jax.xla_cpu_threads).values()) == {2}
+    spread = distributed.evaluate(run, client=client, store=store, progress=False)
     assert _without_times(spread.rows) == _without_times(local)
     assert {r["planner"] for r in local} == set(PLANNERS)
     # Each stored shard says where and when it ran, on one of the two workers.
