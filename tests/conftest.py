@@ -66,13 +66,16 @@ def pytest_collection_modifyitems(items):
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory):
     """The smoke config's dataset and one uninterrupted train.py run, its weights exported
-    to ``root / "weights"``: (root, dataset dir, workdir)."""
+    to ``root / "weights"``: (root, dataset dir, workdir). It checkpoints at epoch ends
+    only: the tests that interrupt runs need the smoke config's checkpoint every 2 steps,
+    this reference does not (its parameters are the same, its saves fewer)."""
     root = tmp_path_factory.mktemp("train")
     dataset_dir, workdir = root / "dataset", root / "full"
     data.prepare(load_config("smoke"), dataset_dir, progress=False)
     assert train_script.main(["--config", "smoke", "--workdir", str(workdir),
                               "--data", str(dataset_dir), "--export",
-                              str(root / "weights")]) == 0
+                              str(root / "weights"),
+                              "--config.train.checkpoint_every_steps=0"]) == 0
     return root, dataset_dir, workdir
 
 
