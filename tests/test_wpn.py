@@ -173,7 +173,10 @@ def check_erased(res, joined, grids, starts, goals):
 LOOPS = [dict(max_it=3), dict(max_it=6, waypoint_every=2, legal_moves_only=True)]
 
 
-@pytest.mark.parametrize("name", ["towards", "view", "bag"])
+# "view" alone runs with -m slow: "bag" rolls the view kernel out in the same loop (beside
+# the towards-goal and map kernels), and "towards" is the loop of a lone kernel.
+@pytest.mark.parametrize("name", ["towards", pytest.param("view", marks=pytest.mark.slow),
+                                  "bag"])
 def test_paths_legal_and_reach_goal_whenever_reachable(kernels, name):
     @settings(max_examples=6, deadline=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
