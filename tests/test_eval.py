@@ -185,11 +185,13 @@ def _main(*args) -> int:
         return exit_.code
 
 
-def test_a_bad_argument_is_a_clear_error_on_the_command_line():
-    done = _run_eval("--suite", "nowhere")
-    assert done.returncode == 2
-    assert "invalid choice: 'nowhere'" in done.stderr
-    assert "Traceback" not in done.stderr
+def test_a_bad_argument_is_a_clear_error_on_the_command_line(capsys):
+    # In this process: argparse's exit is the command line's (eval.py's __main__ passes
+    # main's status to sys.exit; test_reliability sees a refused eval.py exit 2 for real).
+    assert _main("--suite", "nowhere") == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'nowhere'" in err
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize("args, fragment", [
