@@ -2,7 +2,6 @@
 and the CAE's latent carries the map."""
 
 import json
-import os
 import shutil
 import signal
 
@@ -213,7 +212,10 @@ def test_ctrl_c_during_a_save_waits_for_it(tmp_path, monkeypatch):
     real_save = ckpt.manager.save
 
     def save_interrupted(*args, **kwargs):
-        os.kill(os.getpid(), signal.SIGINT)
+        # raise_signal, not os.kill: a signal sent to the process may land on one of
+        # orbax's or JAX's threads and reach the main thread only after the save (it
+        # did once in the suite, on a loaded machine); raised, it lands here at once.
+        signal.raise_signal(signal.SIGINT)
         return real_save(*args, **kwargs)
 
     monkeypatch.setattr(ckpt.manager, "save", save_interrupted)
