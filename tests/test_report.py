@@ -120,14 +120,18 @@ def test_released_programs_give_back_their_memory_mappings():
     run = distributed.RunSpec.make(load_config("house64"), ("view",), ("generalized",),
                                    quick=True, weights=shipped_weights_dir() / "house64",
                                    shard_size=250)
+    def plan_on(sizes):  # a program per map shape
+        plan = distributed.run_planner("view", run)
+        for size in sizes:
+            plan(np.zeros((2, size, size), bool), np.zeros((2, 2), int),
+                 np.full((2, 2), size - 1))
+
+    plan_on([8])  # what the first program costs once (threads, libraries) is paid here
     distributed.release_programs()
     before = mappings()
-    plan = distributed.run_planner("view", run)
-    for size in (9, 10):  # a program per map shape
-        grids = np.zeros((2, size, size), bool)
-        plan(grids, np.zeros((2, 2), int), np.full((2, 2), size - 1))
-    del plan
+    plan_on([9, 10])
     grown = mappings() - before
     assert grown > 100, grown
     distributed.release_programs()
-    assert mappings() - before < 0.2 * grown, (grown, mappings() - before)
+    left = mappings() - before
+    assert left < 0.2 * grown, (grown, left)

@@ -4,6 +4,7 @@ and the CAE's latent carries the map."""
 import json
 import shutil
 import signal
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -219,8 +220,17 @@ def test_ctrl_c_during_a_save_waits_for_it(tmp_path, monkeypatch):
         return real_save(*args, **kwargs)
 
     monkeypatch.setattr(ckpt.manager, "save", save_interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        ckpt.save(3, state, {"epoch": 0, "batch": 3, "step": 3, "done": False})
+    # The deferral hands the signal to the handler it found: Python's Ctrl-C handler here.
+    # Twice in the whole suite (xdist, clean clones) this test saw no KeyboardInterrupt,
+    # never alone; if an earlier test left another handler, the warning names it.
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    if inherited is not signal.default_int_handler:
+        warnings.warn(f"SIGINT's handler was {inherited!r} before this test", stacklevel=1)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ckpt.save(3, state, {"epoch": 0, "batch": 3, "step": 3, "done": False})
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert ckpt.latest_step() == 3
     _, meta = ckpt.restore(state)
     ckpt.close()
