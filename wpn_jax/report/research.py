@@ -42,7 +42,8 @@ def research_outcomes(main: benchmark.Evaluation, research: benchmark.Evaluation
             + benchmark.pooled_outcomes(pooled))
 
 
-def _gbfs_terms(terms: metrics.Terms, factor: float) -> metrics.Terms:
+def _scaled(terms: metrics.Terms, factor: float) -> metrics.Terms:
+    """``factor`` times the rate of ``terms`` (its numerators scaled)."""
     return metrics.Terms(factor * terms.num, terms.den)
 
 
@@ -63,7 +64,7 @@ def target_check(outcomes: list[benchmark.Outcome], names) -> list[str]:
         if name not in mine or mine[name].out.expanded is None:
             continue
         terms = benchmark.rate_terms(mine[name])
-        diffs = [metrics.paired_difference(terms[rate], _gbfs_terms(gbfs[rate], factor),
+        diffs = [metrics.paired_difference(terms[rate], _scaled(gbfs[rate], factor),
                                            indices)
                  for rate, factor in (("search_pct", TARGET_SEARCH), ("path_excess_pct", 1.0),
                                       ("path_excess_pct", TARGET_EXCESS),
