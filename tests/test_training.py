@@ -213,16 +213,15 @@ def test_ctrl_c_during_a_save_waits_for_it(tmp_path, monkeypatch):
     real_save = ckpt.manager.save
 
     def save_interrupted(*args, **kwargs):
-        # raise_signal, not os.kill: a signal sent to the process may land on one of
-        # orbax's or JAX's threads and reach the main thread only after the save (it
-        # did once in the suite, on a loaded machine); raised, it lands here at once.
+        # raise_signal: delivered to this thread at once (one sent to the process may
+        # land on one of orbax's or JAX's threads).
         signal.raise_signal(signal.SIGINT)
         return real_save(*args, **kwargs)
 
     monkeypatch.setattr(ckpt.manager, "save", save_interrupted)
     # The deferral hands the signal to the handler it found: Python's Ctrl-C handler here.
-    # Twice in the whole suite (xdist, clean clones) this test saw no KeyboardInterrupt,
-    # never alone; if an earlier test left another handler, the warning names it.
+    # In whole-suite runs (xdist) this worker has held SIG_IGN at this point, left by
+    # something earlier in it not yet found; the warning names such a handler.
     inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     if inherited is not signal.default_int_handler:
         warnings.warn(f"SIGINT's handler was {inherited!r} before this test", stacklevel=1)
