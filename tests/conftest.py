@@ -16,7 +16,7 @@ _COMPILE_CACHE = (os.environ.get("WPN_JAX_TESTS_COMPILE_CACHE")
                   or tempfile.mkdtemp(prefix="wpn-jax-tests-jax-cache-"))
 os.environ["WPN_JAX_TESTS_COMPILE_CACHE"] = _COMPILE_CACHE
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _COMPILE_CACHE
-os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 # The suite's programs run on toy inputs, so compiling them is much of its time. LLVM at
 # optimisation level 1 (XLA's default is 3) compiles XLA's CPU programs faster and runs
 # them nearly as fast; level 0 compiles faster still but runs convolutions about 3x

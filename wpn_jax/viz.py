@@ -40,9 +40,14 @@ VECTOR_SUFFIX = ".svg"
 
 
 def save_figure(fig: Figure, path, dpi: int = 120) -> None:
-    """``fig`` as a PNG at ``path`` and as SVG beside it (same name, ``.svg``)."""
+    """``fig`` as a PNG at ``path`` and as SVG beside it (same name, ``.svg``).
+
+    The layout is worked out once, for the PNG; the SVG keeps it (each save with a layout
+    engine would otherwise draw the whole figure once more to lay it out), so ``fig`` is
+    left without a layout engine."""
     path = Path(path)
     fig.savefig(path, dpi=dpi)
+    fig.set_layout_engine("none")
     fig.savefig(path.with_suffix(VECTOR_SUFFIX))
 
 
