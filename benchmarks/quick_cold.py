@@ -8,13 +8,14 @@ as a fresh clone does: no ``__pycache__`` (so numba compiles its searches again)
 results, an empty JAX compile cache. Runs alternate between the revisions (the machine
 may be shared: compare within one run of this script) and the table gives each one's
 wall times, the load average before each, and the ratio of means to the first revision.
-Target (issue 7): under 60 s.
+Targets: under 60 s of wall time (issue 7); at most 40 s of eval time (issue 26).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -23,6 +24,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+# eval.py's last line: "wrote OUT/results.json, results.csv, results.md (12.3 s; ...)".
+EVAL_TIME = re.compile(r"results\.md \(([0-9.]+) s;")
 
 
 def _clone(rev: str, where: Path) -> str:
@@ -33,8 +36,10 @@ def _clone(rev: str, where: Path) -> str:
                           check=True, capture_output=True, text=True).stdout.strip()
 
 
-def _cold_quick(clone: Path) -> float:
-    """Wall seconds of ``python eval.py --quick`` in ``clone``, started cold."""
+def _cold_quick(clone: Path) -> tuple[float, float]:
+    """(wall seconds, eval time) of ``python eval.py --quick`` in ``clone``, started cold:
+    the eval time is what eval.py reports (from the query sets to the figures, without
+    the interpreter's start and the imports before them)."""
     for cache in clone.rglob("__pycache__"):
         shutil.rmtree(cache, ignore_errors=True)
     shutil.rmtree(clone / "results", ignore_errors=True)
@@ -48,7 +53,7 @@ def _cold_quick(clone: Path) -> float:
         seconds = time.perf_counter() - began
     if done.returncode != 0:
         sys.exit(f"eval.py --quick failed in {clone}:\n{done.stderr[-3000:]}")
-    return seconds
+    return seconds, float(EVAL_TIME.search(done.stdout.splitlines()[-1])[1])
 
 
 def main(argv: list[str]) -> int:
@@ -62,21 +67,28 @@ def main(argv: list[str]) -> int:
         clones = {rev: Path(tmp) / f"clone{i}" for i, rev in enumerate(revs)}
         names = {rev: _clone(rev, clones[rev]) for rev in revs}
         times = {rev: [] for rev in revs}
+        evals = {rev: [] for rev in revs}
         loads = {rev: [] for rev in revs}
         for run in range(args.runs):
             for rev in revs:
                 loads[rev].append(os.getloadavg()[0])
-                times[rev].append(_cold_quick(clones[rev]))
-                print(f"run {run + 1}, {rev} ({names[rev]}): {times[rev][-1]:.1f} s",
-                      flush=True)
+                wall, eval_time = _cold_quick(clones[rev])
+                times[rev].append(wall)
+                evals[rev].append(eval_time)
+                print(f"run {run + 1}, {rev} ({names[rev]}): {wall:.1f} s wall, "
+                      f"{eval_time:.1f} s of eval time", flush=True)
     first = sum(times[revs[0]]) / len(times[revs[0]])
-    print(f"\n| revision | wall s per run | load average before | mean s | x {revs[0]} |")
-    print("|---|---|---|---:|---:|")
+    first_eval = sum(evals[revs[0]]) / len(evals[revs[0]])
+    print(f"\n| revision | wall s per run | eval time s per run | load average before | "
+          f"mean wall s | x {revs[0]} | mean eval s | x {revs[0]} |")
+    print("|---|---|---|---|---:|---:|---:|---:|")
     for rev in revs:
         mean = sum(times[rev]) / len(times[rev])
+        mean_eval = sum(evals[rev]) / len(evals[rev])
         print(f"| {rev} ({names[rev]}) | {', '.join(f'{t:.1f}' for t in times[rev])} | "
+              f"{', '.join(f'{t:.1f}' for t in evals[rev])} | "
               f"{', '.join(f'{x:.1f}' for x in loads[rev])} | {mean:.1f} | "
-              f"{mean / first:.2f} |")
+              f"{mean / first:.2f} | {mean_eval:.1f} | {mean_eval / first_eval:.2f} |")
     return 0
 
 
