@@ -107,9 +107,14 @@ def enable_compile_cache(directory: str | os.PathLike | None = None) -> None:
     Why: every worker process builds the query sets it needs, and compiling the map
     generators is most of a small shard's time (benchmarks/README.md, "Figures from
     docstrings"); a worker then compiles what another worker, or an earlier run, compiled
-    once."""
+    once. Every program is kept, however quickly it compiled, unless
+    JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS says otherwise: JAX's default keeps only
+    those that took a second or more, and most of a run's (each kernel's rollout per map
+    shape, the generators) take less, so a second run compiled them all again."""
     import jax
 
+    if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if jax.config.jax_compilation_cache_dir:
         return
     directory = Path(directory or Path.home() / ".cache" / "wpn_jax" / "jax")
