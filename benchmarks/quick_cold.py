@@ -93,18 +93,18 @@ def main(argv: list[str]) -> int:
                                 for w, e in again), flush=True)
     first = sum(times[revs[0]]) / len(times[revs[0]])
     first_eval = sum(evals[revs[0]]) / len(evals[revs[0]])
+    second = " second run's eval s |" if args.second else ""
     print(f"\n| revision | wall s per run | eval time s per run | load average before | "
-          f"mean wall s | x {revs[0]} | mean eval s | x {revs[0]} |")
-    print("|---|---|---|---|---:|---:|---:|---:|")
+          f"mean wall s | x {revs[0]} | mean eval s | x {revs[0]} |{second}")
+    print("|---|---|---|---|---:|---:|---:|---:|" + ("---|" if args.second else ""))
     for rev in revs:
         mean = sum(times[rev]) / len(times[rev])
         mean_eval = sum(evals[rev]) / len(evals[rev])
+        again = f" {', '.join(f'{e:.1f}' for e in seconds_evals[rev])} |" if args.second else ""
         print(f"| {rev} ({names[rev]}) | {', '.join(f'{t:.1f}' for t in times[rev])} | "
               f"{', '.join(f'{t:.1f}' for t in evals[rev])} | "
               f"{', '.join(f'{x:.1f}' for x in loads[rev])} | {mean:.1f} | "
-              f"{mean / first:.2f} | {mean_eval:.1f} | {mean_eval / first_eval:.2f} |"
-              + (f" second runs' eval s: {', '.join(f'{e:.1f}' for e in seconds_evals[rev])}"
-                 if args.second else ""))
+              f"{mean / first:.2f} | {mean_eval:.1f} | {mean_eval / first_eval:.2f} |{again}")
     return 0
 
 

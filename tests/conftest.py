@@ -12,6 +12,8 @@ from pathlib import Path
 # same programs again and again (each closure or process compiles anew), and a fresh one
 # per session keeps runs independent of each other and of ~/.cache.
 # pytest-xdist's workers inherit the controller's environment, so they share its cache.
+# Every program is kept, however quickly it compiled: most of the suite's take well
+# under JAX's default threshold of a second (benchmarks/README.md, "The test suite").
 _COMPILE_CACHE = (os.environ.get("WPN_JAX_TESTS_COMPILE_CACHE")
                   or tempfile.mkdtemp(prefix="wpn-jax-tests-jax-cache-"))
 os.environ["WPN_JAX_TESTS_COMPILE_CACHE"] = _COMPILE_CACHE
