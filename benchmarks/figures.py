@@ -2,11 +2,12 @@
 
     python benchmarks/figures.py [--repeats 5]
 
-The figures of a smoke ``--quick`` run (its results.json, the query figure of its
-largest generalized set and every set's trade-off figure), each built and saved as PNG
-and SVG, in turn: ``viz.save_figure`` (the layout worked out once, for the PNG) and the
-reference, two ``savefig`` calls that each lay the figure out again. Best of
-``--repeats``, seconds for all the figures.
+The figures of a smoke ``--quick --suite generalized`` run: each set's trade-off figure
+of its results.json rows, and a query figure with every search planner on the largest
+set's longest query. Each is built and saved as PNG and SVG, in turn: by
+``viz.save_figure`` (the layout worked out once, for the PNG) and by the reference, two
+``savefig`` calls that each lay the figure out again. Best of ``--repeats``, seconds for
+all the figures.
 """
 
 from __future__ import annotations
