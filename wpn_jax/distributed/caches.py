@@ -111,8 +111,6 @@ def enable_compile_cache(directory: str | os.PathLike | None = None) -> None:
     JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS says otherwise: JAX's default keeps only
     those that took a second or more, and most of a run's (each kernel's rollout per map
     shape, the generators) take less, so a second run compiled them all again."""
-    import jax
-
     if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if jax.config.jax_compilation_cache_dir:
