@@ -332,6 +332,12 @@ def tradeoff_figure(rows: Sequence[dict], x: str = "search_pct", y: str = "path_
     return fig
 
 
+def save_tradeoff_figure(path, rows: Sequence[dict], x: str = "search_pct",
+                         y: str = "path_excess_pct", title: str | None = None) -> None:
+    """:func:`tradeoff_figure` saved as PNG and SVG."""
+    save_figure(tradeoff_figure(rows, x, y, title), path)
+
+
 def front_figure(panels: dict[str, Sequence[dict]], x: str = "search_pct",
                  y: str = "path_excess_pct", title: str | None = None) -> Figure:
     """One :func:`plot_series` panel per entry of ``panels`` (title -> rows), one legend

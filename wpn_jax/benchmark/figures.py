@@ -5,11 +5,13 @@ search / path-excess trade-off of every search planner."""
 from __future__ import annotations
 
 import dataclasses
+import types
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from wpn_jax import astar, partial, planners, viz, wpn
+from wpn_jax import astar, drawing, partial, planners, viz, wpn
 from wpn_jax.benchmark.selection import partial_config
 from wpn_jax.benchmark.sets import QuerySet
 
@@ -52,11 +54,12 @@ def partial_figure_run(query_set: QuerySet, i: int, plan_fn, options, batch: int
 
 
 def save_query_figure(query_set: QuerySet, i: int, planner_names, path: Path,
-                      waypoint=None) -> None:
+                      waypoint=None, draw: Callable = drawing.now) -> None:
     """Query ``i`` of the set, as the paper's Figure 1: ``waypoint`` (``(name, found)``:
     a waypoint planner's :func:`waypoint_figure_run`) with its waypoints and the cells its
     A* calls searched, beside A*'s path and searched cells; with no waypoint planner
-    (None), every search planner's."""
+    (None), every search planner's. The searches run here; ``draw`` makes the saving call
+    (``drawing.Drawer.submit``: in another process; default: now)."""
     grid = query_set.grids if query_set.grids.ndim == 2 else query_set.grids[i]
     start, goal = query_set.starts[i], query_set.goals[i]
     panels = {}
@@ -74,23 +77,29 @@ def save_query_figure(query_set: QuerySet, i: int, planner_names, path: Path,
         search = 100.0 * result.expanded / grid.size
         panels[f"{name}: length {result.length:.1f}, search {search:.1f}%"] = \
             viz.search_panel(result)
-    viz.save_side_by_side(path, grid, start, goal, panels,
-                          suptitle=f"{query_set.suite} {query_set.name}, query {i}")
+    draw(viz.save_side_by_side, path, grid, start, goal, panels,
+         suptitle=f"{query_set.suite} {query_set.name}, query {i}")
 
 
 def save_partial_figure(query_set: QuerySet, i: int, name: str, one, options,
-                        path: Path) -> None:
+                        path: Path, draw: Callable = drawing.now) -> None:
     """Robot ``i`` of the partial suite frame by frame (the paper's Figure 7): ``one``, its
-    :func:`partial_figure_run` with planner ``name``."""
+    :func:`partial_figure_run` with planner ``name`` (``draw``: as for
+    :func:`save_query_figure`)."""
     config = partial_config(options)
-    viz.save_partial_frames(path, query_set.grids[i], query_set.starts[i], query_set.goals[i],
-                            one.frames, title=f"{name} on a partial {query_set.name} map "
-                            f"(sensor range {config.sensor.max_range:g}), query {i}: "
-                            f"{'reached' if one.success[0] else 'failed'}, "
-                            f"{one.replans[0]} replans")
+    # Plain namespaces: a partial.Frame would make a drawing process import JAX.
+    frames = [types.SimpleNamespace(known=f.known, travelled=f.travelled, plan=f.plan)
+              for f in one.frames]
+    draw(viz.save_partial_frames, path, query_set.grids[i], query_set.starts[i],
+         query_set.goals[i], frames,
+         title=f"{name} on a partial {query_set.name} map (sensor range "
+               f"{config.sensor.max_range:g}), query {i}: "
+               f"{'reached' if one.success[0] else 'failed'}, {one.replans[0]} replans")
 
 
-def save_tradeoff_figure(rows: list[dict], path: Path, title: str) -> None:
+def save_tradeoff_figure(rows: list[dict], path: Path, title: str,
+                         draw: Callable = drawing.now) -> None:
     """Search % against path excess % of every planner of ``rows`` that runs a graph
-    search (the Pareto view), with their 95% intervals."""
-    viz.save_figure(viz.tradeoff_figure(rows, title=title), path)
+    search (the Pareto view), with their 95% intervals (``draw``: as for
+    :func:`save_query_figure`)."""
+    draw(viz.save_tradeoff_figure, path, rows, title=title)

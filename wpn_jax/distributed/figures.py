@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wpn_jax import benchmark, planners
+from wpn_jax import benchmark, drawing, planners
 from wpn_jax.distributed.caches import (
     _partial_plan_fn,
     enable_compile_cache,
@@ -59,7 +59,8 @@ def save_figures(run: RunSpec, drawings: list[Drawing], figures_dir: Path, clien
     ``pareto-<suite>-<set>.png``: search % against path excess % of every planner (the
     Pareto view). The drawn runs are computed on the Dask ``client``'s workers when given,
     each on a worker that ran the planner's shards of the set (``owners``: (suite, set,
-    planner) -> workers), all at once, else in this process."""
+    planner) -> workers), all at once, else in this process. They are drawn by this
+    process and a child process at once (:class:`drawing.Drawer`)."""
     figures_dir.mkdir(parents=True, exist_ok=True)
     owners = owners or {}
     jobs = []  # (drawing, its query, drawn planner, its figure_run or the future of it)
@@ -76,19 +77,21 @@ def save_figures(run: RunSpec, drawings: list[Drawing], figures_dir: Path, clien
                 found = client.submit(figure_run, *args, pure=False, retries=2,
                                       workers=where or None, allow_other_workers=True)
         jobs.append((d, i, planner, found))
-    for d, i, planner, found in jobs:
-        query_set = d.query_set
-        # Spaces in set names ("100x100 zero-pad") would break markdown links.
-        stem = f"{query_set.suite}-{query_set.name}".replace(" ", "_")
-        if client is not None and found is not None:
-            found = found.result()
-        if query_set.suite != "partial" and i is not None:
-            benchmark.save_query_figure(query_set, i, [r["planner"] for r in d.rows],
-                                        figures_dir / f"{stem}.png",
-                                        None if found is None else (planner, found))
-        elif found is not None:
-            benchmark.save_partial_figure(query_set, i, planner, found, run.eval(),
-                                          figures_dir / f"{stem}.png")
-        benchmark.save_tradeoff_figure(d.rows, figures_dir / f"pareto-{stem}.png",
-                                       f"{query_set.suite} {query_set.name}: search against "
-                                       "path excess")
+    with drawing.Drawer() as drawer:
+        for d, i, planner, found in jobs:
+            query_set = d.query_set
+            # Spaces in set names ("100x100 zero-pad") would break markdown links.
+            stem = f"{query_set.suite}-{query_set.name}".replace(" ", "_")
+            if client is not None and found is not None:
+                found = found.result()
+            if query_set.suite != "partial" and i is not None:
+                benchmark.save_query_figure(query_set, i, [r["planner"] for r in d.rows],
+                                            figures_dir / f"{stem}.png",
+                                            None if found is None else (planner, found),
+                                            draw=drawer.submit)
+            elif found is not None:
+                benchmark.save_partial_figure(query_set, i, planner, found, run.eval(),
+                                              figures_dir / f"{stem}.png", draw=drawer.submit)
+            benchmark.save_tradeoff_figure(d.rows, figures_dir / f"pareto-{stem}.png",
+                                           f"{query_set.suite} {query_set.name}: search "
+                                           "against path excess", draw=drawer.submit)
