@@ -25,11 +25,15 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 # slower (benchmarks/README.md, "The test suite"). Floats may differ from level 3's in
 # their last bits, as between machines: the oracle checks
 # have tolerances, and every process the suite starts inherits the flag, so the
-# bit-for-bit comparisons between processes compare like with like. An
-# XLA_FLAGS that sets a level itself is kept. benchmarks/ and users keep XLA's default.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
-                                                     "--xla_backend_optimization_level=1"]))
+# bit-for-bit comparisons between processes compare like with like. LLVM's expensive
+# passes are skipped too, which compiles faster again (benchmarks/README.md, "The test
+# suite"). An XLA_FLAGS that sets either flag itself is kept. benchmarks/ and users keep
+# XLA's defaults.
+for _flag, _value in (("xla_backend_optimization_level", "1"),
+                      ("xla_llvm_disable_expensive_passes", "true")):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
+                                                         f"--{_flag}={_value}"]))
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
