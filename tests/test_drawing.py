@@ -3,6 +3,7 @@ child's errors raised here; calls the child cannot load or dies in made here."""
 
 import os
 
+import numpy as np
 import pytest
 
 from wpn_jax import drawing
@@ -46,17 +47,27 @@ def test_one_core_makes_every_call_here(tmp_path):
     assert sorted(calls) == [0, 1, 2] and drawer._child is None
 
 
-def _append_here(calls, k):
+def _append_here(calls, k, payload=None):
     calls.append((os.getpid(), k))
 
 
-def test_calls_the_child_cannot_load_are_made_here():
+def test_calls_the_child_cannot_load_are_made_here(tmp_path):
+    # The child meets a test module's function first (it cannot import it there), with
+    # 800 kB of arguments behind it in the pipe; then a call it can load, which this
+    # process's first call waits for. A lambda does not pickle at all.
     calls = []  # a list of this process: it fills only if the calls are made here
+    ran = tmp_path / "ran"
+    waits = ("import pathlib, time\n"
+             "deadline = time.monotonic() + 60\n"
+             f"while not pathlib.Path({str(ran)!r}).exists() and time.monotonic() < deadline:\n"
+             "    time.sleep(0.01)")
     with drawing.Drawer(processes=2) as drawer:
-        drawer.submit(_append_here, calls, 0)  # a test module's function: unloadable there
-        drawer.submit(lambda: calls.append((os.getpid(), 1)))  # not picklable at all
-        drawer.submit(_append_here, calls, 2)
-    assert sorted(calls) == [(os.getpid(), k) for k in range(3)]
+        drawer.submit(_append_here, calls, 0, np.zeros(100_000))
+        drawer.submit(lambda: calls.append((os.getpid(), 1)))
+        drawer.submit(exec, f"import os; open({str(ran)!r}, 'x').write(str(os.getpid()))")
+        drawer.submit(exec, waits)
+    assert sorted(calls) == [(os.getpid(), 0), (os.getpid(), 1)]
+    assert int(ran.read_text()) != os.getpid()  # the child read the call after, whole
 
 
 def test_an_error_in_the_child_is_raised_here_with_its_traceback(tmp_path):

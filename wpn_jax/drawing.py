@@ -13,6 +13,7 @@ from __future__ import annotations
 import collections
 import os
 import pickle
+import struct
 import subprocess
 import sys
 import threading
@@ -21,6 +22,27 @@ from collections.abc import Callable
 from pathlib import Path
 
 Job = tuple[Callable, tuple, dict]
+# Each message, both ways: its length (8 bytes, little-endian), then its pickle. Whole
+# messages only: a call the child cannot unpickle must not leave the rest of its bytes
+# in the pipe to be read as the next call.
+_LENGTH = struct.Struct("<Q")
+
+
+def _send(stream, message: bytes) -> None:
+    stream.write(_LENGTH.pack(len(message)) + message)
+    stream.flush()
+
+
+def _receive(stream) -> bytes:
+    """The next whole message; EOFError if the stream ends before it does."""
+    head = stream.read(_LENGTH.size)
+    if len(head) < _LENGTH.size:
+        raise EOFError
+    (size,) = _LENGTH.unpack(head)
+    body = stream.read(size)
+    if len(body) < size:
+        raise EOFError
+    return body
 
 
 def now(fn: Callable, *args, **kwargs) -> None:
@@ -48,6 +70,7 @@ class Drawer:
     def __init__(self, processes: int | None = None):
         self._use_child = (_usable_cores() if processes is None else processes) >= 2
         self._jobs: collections.deque[Job] = collections.deque()
+        self._here: list[Job] = []  # given back by the child: never sent to it again
         self._cond = threading.Condition()
         self._closed = False
         self._errors: list[BaseException] = []
@@ -86,12 +109,16 @@ class Drawer:
             self._closed = True
             if drop:
                 self._jobs.clear()
+                self._here.clear()
             self._cond.notify_all()
 
     def _take(self, back: bool) -> Job | None:
-        """The next call from the back (this process) or the front (the child, which
-        waits for one until the block is left); None when none is left."""
+        """The next call for this process (``back``: what the child gave back, then the
+        back of the queue) or for the child (the front; it waits for one until the block
+        is left); None when none is left."""
         with self._cond:
+            if back and self._here:
+                return self._here.pop()
             while not back and not self._jobs and not self._closed:
                 self._cond.wait()
             if not self._jobs:
@@ -100,8 +127,7 @@ class Drawer:
 
     def _give_back(self, job: Job) -> None:
         with self._cond:
-            self._jobs.append(job)
-            self._cond.notify_all()
+            self._here.append(job)
 
     def _make_here(self) -> None:
         while (job := self._take(back=True)) is not None:
@@ -142,9 +168,8 @@ class Drawer:
                 self._give_back(job)
                 continue
             try:
-                child.stdin.write(message)
-                child.stdin.flush()
-                status, detail = pickle.load(child.stdout)
+                _send(child.stdin, message)
+                status, detail = pickle.loads(_receive(child.stdout))
             except Exception:  # noqa: BLE001 (the child died, or its answer is cut short)
                 self._give_back(job)
                 return
@@ -162,10 +187,14 @@ def _serve() -> int:
     calls = sys.stdin.buffer
     while True:
         try:
-            fn, args, kwargs = pickle.load(calls)
+            message = _receive(calls)
         except EOFError:
             return 0
         except KeyboardInterrupt:  # Ctrl-C reaches the whole process group
+            return 130
+        try:
+            fn, args, kwargs = pickle.loads(message)
+        except KeyboardInterrupt:
             return 130
         except Exception:  # noqa: BLE001 (its module does not import here)
             answer = ("unloadable", None)
@@ -177,8 +206,7 @@ def _serve() -> int:
                 return 130
             except Exception as err:  # noqa: BLE001 (sent back, raised in the caller)
                 answer = ("error", _portable(err))
-        pickle.dump(answer, answers)
-        answers.flush()
+        _send(answers, pickle.dumps(answer))
 
 
 def _portable(err: Exception) -> Exception:
