@@ -93,21 +93,30 @@ def test_an_error_here_stops_the_child_and_makes_no_more_calls(tmp_path):
     assert len(list(tmp_path.iterdir())) <= 1  # at most the one the child had started
 
 
-def test_a_call_the_child_dies_in_is_made_here(tmp_path):
-    # Killed where a child makes it (after saying it took it), written where this
-    # process does; this process's first call waits until the child took that one.
-    taken, dying = tmp_path / "taken", tmp_path / "dying"
-    dies = ("import os, pathlib, signal\n"
-            f"if os.getpid() != {os.getpid()}:\n"
-            f"    pathlib.Path({str(taken)!r}).touch()\n"
-            "    os.kill(os.getpid(), signal.SIGKILL)\n"
-            f"pathlib.Path({str(dying)!r}).write_text(str(os.getpid()))")
+def _taken_and_waited(tmp_path, in_the_child: str):
+    """Two calls: the first, where a child makes it, says it took it and runs
+    ``in_the_child``; where this process makes it, it writes its pid. The second, this
+    process's first, waits until the child took the first."""
+    taken, made = tmp_path / "taken", tmp_path / "made"
+    first = ("import os, pathlib, signal, time\n"
+             f"if os.getpid() != {os.getpid()}:\n"
+             f"    pathlib.Path({str(taken)!r}).touch()\n"
+             f"    {in_the_child}\n"
+             f"pathlib.Path({str(made)!r}).write_text(str(os.getpid()))")
     waits = ("import pathlib, time\n"
              "deadline = time.monotonic() + 60\n"
              f"while not pathlib.Path({str(taken)!r}).exists() and time.monotonic() < deadline:\n"
              "    time.sleep(0.01)")
+    return first, waits, taken, made
+
+
+@pytest.mark.parametrize("in_the_child", ["os.kill(os.getpid(), signal.SIGKILL)",
+                                          "time.sleep(3600)"], ids=["dies", "hangs"])
+def test_a_call_the_child_dies_or_hangs_in_is_made_here(tmp_path, monkeypatch, in_the_child):
+    monkeypatch.setattr(drawing, "ANSWER_TIMEOUT_S", 1.0)
+    first, waits, taken, made = _taken_and_waited(tmp_path, in_the_child)
     with drawing.Drawer(processes=2) as drawer:
-        drawer.submit(exec, dies)
+        drawer.submit(exec, first)
         drawer.submit(exec, waits)
-    assert taken.exists() and int(dying.read_text()) == os.getpid()
-    assert drawer._child.returncode == -9
+    assert taken.exists() and int(made.read_text()) == os.getpid()
+    assert drawer._child.returncode == -9  # killed: by itself, or as hung

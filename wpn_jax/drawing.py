@@ -26,6 +26,9 @@ Job = tuple[Callable, tuple, dict]
 # messages only: a call the child cannot unpickle must not leave the rest of its bytes
 # in the pipe to be read as the next call.
 _LENGTH = struct.Struct("<Q")
+# A call the child has not answered in this long is taken as hung: the child is killed
+# and the call made here (a figure takes a second or two).
+ANSWER_TIMEOUT_S = 120.0
 
 
 def _send(stream, message: bytes) -> None:
@@ -63,8 +66,9 @@ class Drawer:
     child starts at the first call, and only where this process may use two cores.
 
     A call's error is raised on leaving the block, the child's with its traceback noted.
-    A call the child cannot load (a lambda, a function of a test module) or one it was
-    making when it died is made here instead. Leaving the block on an error makes no
+    A call the child cannot load (a lambda, a function of a test module) is made here
+    instead; so is one it was making when it died or hung (no answer in
+    ANSWER_TIMEOUT_S: it is killed), and every call after that one. Leaving the block on an error makes no
     more calls and stops the child."""
 
     def __init__(self, processes: int | None = None):
@@ -167,12 +171,16 @@ class Drawer:
             except Exception:  # noqa: BLE001 (not picklable: a lambda, say)
                 self._give_back(job)
                 continue
+            watchdog = threading.Timer(ANSWER_TIMEOUT_S, child.kill)
+            watchdog.start()
             try:
                 _send(child.stdin, message)
                 status, detail = pickle.loads(_receive(child.stdout))
             except Exception:  # noqa: BLE001 (the child died, or its answer is cut short)
                 self._give_back(job)
                 return
+            finally:
+                watchdog.cancel()
             if status == "unloadable":
                 self._give_back(job)
             elif status == "error":
