@@ -68,8 +68,8 @@ class Drawer:
     A call's error is raised on leaving the block, the child's with its traceback noted.
     A call the child cannot load (a lambda, a function of a test module) is made here
     instead; so is one it was making when it died or hung (no answer in
-    ANSWER_TIMEOUT_S: it is killed), and every call after that one. Leaving the block on an error makes no
-    more calls and stops the child."""
+    ANSWER_TIMEOUT_S: it is killed), and every call after that one. Leaving the block on
+    an error makes no more calls and stops the child."""
 
     def __init__(self, processes: int | None = None):
         self._use_child = (_usable_cores() if processes is None else processes) >= 2
