@@ -63,7 +63,8 @@ class Drawer:
     manager: ``submit`` queues a call and returns; the child takes the calls from the
     front of the queue as they come; on leaving the ``with`` block this process takes
     them from the back until none is left, then waits for the child's last one. The
-    child starts at the first call, and only where this process may use two cores.
+    child starts at the first call, and only where ``processes`` (default: the cores this
+    process may use) is 2 or more.
 
     A call's error is raised on leaving the block, the child's with its traceback noted.
     A call the child cannot load (a lambda, a function of a test module) is made here
