@@ -29,6 +29,14 @@ def _makers(tmp_path) -> dict[str, int]:
     return {p.name: int(p.read_text()) for p in tmp_path.iterdir()}
 
 
+def _waits_for(path) -> str:
+    """Source of a call that waits (up to 60 s) until ``path`` exists."""
+    return ("import pathlib, time\n"
+            "deadline = time.monotonic() + 60\n"
+            f"while not pathlib.Path({str(path)!r}).exists() and time.monotonic() < deadline:\n"
+            "    time.sleep(0.01)")
+
+
 def test_every_call_is_made_once_by_this_process_and_the_child(tmp_path):
     with drawing.Drawer(processes=2) as drawer:
         for k in range(8):
@@ -57,15 +65,11 @@ def test_calls_the_child_cannot_load_are_made_here(tmp_path):
     # process's first call waits for. A lambda does not pickle at all.
     calls = []  # a list of this process: it fills only if the calls are made here
     ran = tmp_path / "ran"
-    waits = ("import pathlib, time\n"
-             "deadline = time.monotonic() + 60\n"
-             f"while not pathlib.Path({str(ran)!r}).exists() and time.monotonic() < deadline:\n"
-             "    time.sleep(0.01)")
     with drawing.Drawer(processes=2) as drawer:
         drawer.submit(_append_here, calls, 0, np.zeros(100_000))
         drawer.submit(lambda: calls.append((os.getpid(), 1)))
         drawer.submit(exec, f"import os; open({str(ran)!r}, 'x').write(str(os.getpid()))")
-        drawer.submit(exec, waits)
+        drawer.submit(exec, _waits_for(ran))
     assert sorted(calls) == [(os.getpid(), 0), (os.getpid(), 1)]
     assert int(ran.read_text()) != os.getpid()  # the child read the call after, whole
 
@@ -103,11 +107,7 @@ def _taken_and_waited(tmp_path, in_the_child: str):
              f"    pathlib.Path({str(taken)!r}).touch()\n"
              f"    {in_the_child}\n"
              f"pathlib.Path({str(made)!r}).write_text(str(os.getpid()))")
-    waits = ("import pathlib, time\n"
-             "deadline = time.monotonic() + 60\n"
-             f"while not pathlib.Path({str(taken)!r}).exists() and time.monotonic() < deadline:\n"
-             "    time.sleep(0.01)")
-    return first, waits, taken, made
+    return first, _waits_for(taken), taken, made
 
 
 @pytest.mark.parametrize("in_the_child", ["os.kill(os.getpid(), signal.SIGKILL)",
