@@ -144,7 +144,10 @@ class Drawer:
         if self._feeder is not None:
             self._feeder.join()
         if self._child is not None:
-            self._child.stdin.close()
+            try:
+                self._child.stdin.close()
+            except OSError:  # a dead child: what a failed write left unflushed
+                pass
             try:
                 self._child.wait(timeout=10)
             except subprocess.TimeoutExpired:
