@@ -26,9 +26,10 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 # their last bits, as between machines: the oracle checks
 # have tolerances, and every process the suite starts inherits the flag, so the
 # bit-for-bit comparisons between processes compare like with like. LLVM's expensive
-# passes are skipped too, which compiles faster again (benchmarks/README.md, "The test
-# suite"). An XLA_FLAGS that sets either flag itself is kept. benchmarks/ and users keep
-# XLA's defaults.
+# passes are skipped too: that shortened the compile-heavy test files a little more in
+# paired runs, and moved the whole suite less than the machine's noise (benchmarks/
+# README.md, "The test suite"). An XLA_FLAGS that sets either flag itself is kept.
+# benchmarks/ and users keep XLA's defaults.
 for _flag, _value in (("xla_backend_optimization_level", "1"),
                       ("xla_llvm_disable_expensive_passes", "true")):
     if _flag not in os.environ.get("XLA_FLAGS", ""):

@@ -9,14 +9,19 @@ __version__ = "0.1.0"
 _THREAD_VARIABLES = ("PJRT_NPROC", "NPROC")
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity, where the OS has one)."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity else (os.cpu_count() or 1)
+
+
 def xla_cpu_threads() -> int:
     """The size of XLA's CPU thread pool in this process, as XLA sizes it."""
     for name in _THREAD_VARIABLES:
         value = os.environ.get(name, "").strip()
         if value.isdigit():
             return int(value)
-    affinity = getattr(os, "sched_getaffinity", None)
-    return len(affinity(0)) if affinity else (os.cpu_count() or 1)
+    return usable_cores()
 
 
 def ensure_callback_threads() -> None:

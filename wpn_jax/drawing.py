@@ -21,6 +21,8 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
+import wpn_jax
+
 Job = tuple[Callable, tuple, dict]
 # Each message, both ways: its length (8 bytes, little-endian), then its pickle. Whole
 # messages only: a call the child cannot unpickle must not leave the rest of its bytes
@@ -53,11 +55,6 @@ def now(fn: Callable, *args, **kwargs) -> None:
     fn(*args, **kwargs)
 
 
-def _usable_cores() -> int:
-    affinity = getattr(os, "sched_getaffinity", None)
-    return len(affinity(0)) if affinity else (os.cpu_count() or 1)
-
-
 class Drawer:
     """Saving calls made by this process and a child process at once, as a context
     manager: ``submit`` queues a call and returns; the child takes the calls from the
@@ -73,7 +70,7 @@ class Drawer:
     an error makes no more calls and stops the child."""
 
     def __init__(self, processes: int | None = None):
-        self._use_child = (_usable_cores() if processes is None else processes) >= 2
+        self._use_child = (wpn_jax.usable_cores() if processes is None else processes) >= 2
         self._jobs: collections.deque[Job] = collections.deque()
         self._here: list[Job] = []  # given back by the child: never sent to it again
         self._cond = threading.Condition()
