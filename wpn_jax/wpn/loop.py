@@ -30,7 +30,7 @@ from wpn_jax.checks import check_bool, check_int
 from wpn_jax.errors import PlanningInputError
 from wpn_jax.metrics import move_counts
 from wpn_jax.wpn.bagging import _member_traces, bag_winner
-from wpn_jax.wpn.trail import _extend_trail, _Trail
+from wpn_jax.wpn.trail import _extend_trail, _Trail, walk_of_segments
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,9 +279,10 @@ def _chain(s: _LoopState, proposed, goals, num_steps, max_waypoints):
 
 def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _LoopState:
     """The state after the planned segments' A* results ``res`` (astar.SegmentsResult):
-    moves counted, the trail extended segment by segment, searched cells added. A
-    segment that A* did not find or found longer than ``segment_limit`` is broken (a
-    bug: plan_batch raises); its map stops, and the segments after it are not taken."""
+    moves counted, the trail extended by their walk, searched cells added. A segment
+    that A* did not find or found longer than ``segment_limit``, or segments longer
+    together than the trace allows, break the map (a bug: plan_batch raises): it stops,
+    and the segments after a broken one are not taken."""
     num_segments = segments.planned.shape[1]
     broken = segments.planned & (~res.success | (res.path_len > segment_limit))
     first_broken = jnp.where(broken.any(axis=1), jnp.argmax(broken, axis=1), num_segments)
@@ -290,18 +291,19 @@ def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _L
     straight, diagonal = move_counts(res.path.reshape(-1, seg_cells, 2),
                                      jnp.where(taken, res.path_len, 0).reshape(-1), jnp)
     trail = s.trail
+    broken = broken.any(axis=1)
     if trail is not None:
-        trail = jax.lax.fori_loop(
-            0, num_segments, lambda k, t: _extend_trail(t, res.path[:, k], res.path_len[:, k],
-                                                        taken[:, k]), trail)
+        walk, walk_len = walk_of_segments(res.path, res.path_len, taken)
+        broken = broken | (walk_len > walk.shape[1])
+        trail = _extend_trail(trail, walk, walk_len)
     return s.replace(
-        active=s.active & ~broken.any(axis=1),
+        active=s.active & ~broken,
         straight=s.straight + straight.reshape(num_maps, -1).sum(axis=1),
         diagonal=s.diagonal + diagonal.reshape(num_maps, -1).sum(axis=1),
         trail=trail, expanded=s.expanded | res.expanded_bits,
         generated=s.generated | res.generated_bits,
         expansions=s.expansions + jnp.where(segments.planned, res.expansions, 0).sum(axis=1),
-        broken=s.broken | broken.any(axis=1))
+        broken=s.broken | broken)
 
 
 def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_limit, *,

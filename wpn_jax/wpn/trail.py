@@ -52,25 +52,55 @@ def _first_return(places, valid, no_return, xp):
     return xp.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
 
 
-def _extend_trail(trail: _Trail, path, path_len, advance) -> _Trail:
-    """The trail after each advancing map's segment (B, L, 2), which starts at the
-    trail's end, is joined to it with its loops erased."""
-    num_maps, seg = path.shape[:2]
-    height, width = trail.place.shape[1:]
-    batch = jnp.arange(num_maps)[:, None]
-    steps = jnp.arange(seg, dtype=jnp.int32)[None]
-    valid = advance[:, None] & (steps < path_len[:, None])
-    rows, cols = jnp.maximum(path[..., 0], 0), jnp.maximum(path[..., 1], 0)
-    no_return = jnp.int32(height * width)  # past every place: rows that do not advance
-    cut, pos = _first_return(_places(trail, rows, cols, jnp), valid, no_return, jnp)
-    write = valid & (steps > pos[:, None])
-    new_place = cut[:, None] + steps - pos[:, None]
-    at = jnp.where(write, new_place, no_return)  # out of bounds: dropped
-    return _Trail(
-        cells=trail.cells.at[batch, at].set(rows * width + cols, mode="drop"),
-        place=trail.place.at[batch, jnp.where(write, rows, height), cols].set(new_place,
-                                                                             mode="drop"),
-        end=jnp.where(advance, cut + path_len - 1 - pos, trail.end))
+def walk_of_segments(path, path_len, taken):
+    """The cells the taken segments (B, K, L, 2) of an iteration add to the joined path,
+    in order, each segment's first cell left out (it is the one before's last, or the
+    trail's end): (B, L - 1, 2), then each map's count (B,). L - 1 cells hold them all:
+    the segments' A* costs add up to at most the trace's, sqrt(2) * max_it, and every
+    move costs at least 1 (:func:`wpn_jax.wpn.loop.segment_cells`). A count over L - 1
+    is a bug, checked by the loop."""
+    num_maps, num_segments, seg_cells = path.shape[:3]
+    added = jnp.where(taken, path_len - 1, 0)
+    ends = jnp.cumsum(added, axis=1)  # (B, K): the walk's length after each segment
+    steps = jnp.arange(seg_cells - 1, dtype=jnp.int32)
+    # The segment a walk position is in: the first whose end is past it.
+    segment = jnp.minimum((ends[:, None, :] <= steps[None, :, None]).sum(axis=2),
+                          num_segments - 1)
+    along = steps[None] - jnp.take_along_axis(ends - added, segment, axis=1) + 1
+    cells = path[jnp.arange(num_maps)[:, None], segment, jnp.clip(along, 0, seg_cells - 1)]
+    return jnp.maximum(cells, 0), ends[:, -1]
+
+
+def _extend_trail(trail: _Trail, walk, walk_len) -> _Trail:
+    """The trail after each map's ``walk`` (B, T, 2) of ``walk_len`` cells (B,), which
+    goes on from the trail's end, is joined to it cell by cell: a cell already on the
+    trail cuts it back to that cell's place (its loop erased), any other is appended.
+
+    Why cell by cell: the walk's cells, not the (B, K, L) segment buffers, are what the
+    device writes, and an iteration's walk is a few dozen cells where its segment
+    buffers hold K times L. Cutting at each revisited cell in order is the same as
+    joining the walk's loop-free segments one by one, each cut at its smallest place.
+    """
+    num_maps, height, width = trail.place.shape
+    batch = jnp.arange(num_maps)
+    no_place = jnp.int32(height * width)  # past every place: dropped
+
+    def join(step, t: _Trail) -> _Trail:
+        rows, cols = walk[:, step, 0], walk[:, step, 1]
+        valid = step < walk_len
+        flat = rows * width + cols
+        place = t.place[batch, rows, cols]
+        written = t.cells[batch, jnp.maximum(place, 0)]
+        on = valid & (place >= 0) & (place <= t.end) & (written == flat)
+        end = jnp.where(on, place, t.end + valid)
+        write = valid & ~on
+        return _Trail(
+            cells=t.cells.at[batch, jnp.where(write, end, no_place)].set(flat, mode="drop"),
+            place=t.place.at[batch, jnp.where(write, rows, height), cols].set(end,
+                                                                              mode="drop"),
+            end=end)
+
+    return jax.lax.fori_loop(0, jnp.minimum(walk_len.max(), walk.shape[1]), join, trail)
 
 
 def _erased(trail: _Trail, final):
