@@ -12,10 +12,11 @@ Runs the dev split (eval.split) unless told otherwise: the test split is for the
 (--report runs it by default), once per result. Writes results.json (a list of rows,
 DESIGN.md; every rate with its 95% bootstrap interval), results.csv, results.md (the
 paper's tables, then every row) and figures/ (per set: its longest query, WPN's waypoints
-and searched cells beside the searches'; the search % against path excess % scatter) to
---out; --report FILE also writes a report (RESULTS.md: command, commit, machine, wall
-time, ours beside the paper's numbers, the classic front, paired differences, more test
-seeds, latency) and the rows behind it to results/<FILE stem>.json beside FILE. Learned
+and searched cells beside the searches'; the search % against path excess % scatter;
+not with --no-figures) to --out; --report FILE also writes a report (RESULTS.md:
+command, commit, machine, wall time, ours beside the paper's numbers, the classic front,
+paired differences, more test seeds, latency) and the rows behind it to
+results/<FILE stem>.json beside FILE. Learned
 planners use the config's shipped weights, weights/<config>, or --weights DIR (a training
 workdir or exported weights); one whose weights are missing is left out and shown "not
 trained".
@@ -112,7 +113,13 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--shard-size", type=int, default=None,
                         help="queries per shard (default: config.eval.shard_size, else "
                              f"{distributed.DEFAULT_SHARD_SIZE})")
-    return parser.parse_args(rest), overrides
+    parser.add_argument("--no-figures", action="store_true",
+                        help="write the results without OUT/figures (not with --report, "
+                             "which shows them)")
+    args = parser.parse_args(rest)
+    if args.no_figures and args.report is not None:
+        parser.error("--no-figures: the --report shows the run's figures; leave one out")
+    return args, overrides
 
 
 def chosen_split(args: argparse.Namespace, configured: str) -> str:
@@ -317,7 +324,8 @@ def main(argv: list[str]) -> int:
                           args.scheduler, args.workers, args.threads_per_worker,
                           args.dashboard, args.scheduler_file, pin_cores=args.pin_cores)))
             result = distributed.evaluate(run, client=client, store=store,
-                                          figures_dir=out / "figures",
+                                          figures_dir=None if args.no_figures
+                                          else out / "figures",
                                           progress=cli.progress_wanted(args))
             if args.report is not None:
                 made = report.Report(config, result, latencies=distributed.latency(run),

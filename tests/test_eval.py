@@ -207,6 +207,7 @@ def test_a_bad_argument_is_a_clear_error_on_the_command_line(capsys):
      "threads per worker must be an integer >= 1, got 0"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"], "not allowed with argument"),
     (["--shard-size", "0"], "shard size must be an integer >= 1, got 0"),
+    (["--no-figures", "--report", "R.md"], "--no-figures: the --report shows the run's"),
     (["--config.eval.quick_partial_planners=('GBFS',)"],
      "eval.quick_partial_planners: 'GBFS' cannot run there"),
 ])
@@ -237,8 +238,9 @@ def test_resume_reuses_every_shard_and_refuses_another_seed(quick_results, tmp_p
     assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
                  *SMALL_PARTIAL, "--config.eval.seed=1") == 2
     assert "eval_config.seed: None in the shards, 1 now" in capsys.readouterr().err
+    # Without figures: the copy has the fixture's, and drawing them again checks nothing.
     assert _main("--config", "smoke", "--quick", "--out", str(out), "--resume",
-                 *SMALL_PARTIAL) == 0
+                 *SMALL_PARTIAL, "--no-figures") == 0
     shards = len(list((out / "shards").glob("*_*.json")))
     assert f"0 shards computed, {shards} reused" in capsys.readouterr().out
     # Stored shards keep their timings too: the very same results.
@@ -348,8 +350,9 @@ def test_a_run_killed_mid_suite_resumes_without_recomputing(tmp_path, capsys):
     total = len(distributed.plan_shards(distributed.RunSpec.make(
         config, config.eval.planners, ["generalized"], quick=True, shard_size=1)))
     assert 0 < done < total  # killed in the middle, some shards written whole
-    assert _main(*args, "--resume") == 0
+    assert _main(*args, "--resume", "--no-figures") == 0
     assert f"{total - done} shards computed, {done} reused" in capsys.readouterr().out
+    assert not (out / "figures").exists()
     rows = json.loads((out / "results.json").read_text())
     assert len(rows) == 2 * len(config.eval.planners)
     assert {r["queries"] for r in rows} == {config.eval.quick_maps_per_size}
@@ -365,7 +368,8 @@ def test_a_job_array_merged_gives_one_process_rows_and_a_killed_task_reruns(
 
     out = tmp_path / "array"
     # One suite, to keep it short: its rows are the quick run's of that suite.
-    args = ("--config", "smoke", "--quick", "--suite", "generalized", "--out", str(out))
+    args = ("--config", "smoke", "--quick", "--suite", "generalized", "--out", str(out),
+            "--no-figures")
     assert _main(*args, "--task", "2/2") == 2
     assert "--task must be I/N with 0 <= I < N" in capsys.readouterr().err
     # Task 1 of 2 stopped (SIGTERM, Ctrl-C) in its second shard: the first is kept whole.

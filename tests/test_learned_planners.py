@@ -113,7 +113,7 @@ def test_eval_runs_the_learned_planners_from_weights(smoke_run, tmp_path):
     root, _, _ = smoke_run
     assert eval_main("--config", "smoke", "--quick", "--suite", "generalized", "--planner",
                      "A*", "--planner", "view", "--planner", "map", "--weights",
-                     str(root / "weights"), "--out", str(tmp_path)) == 0
+                     str(root / "weights"), "--out", str(tmp_path), "--no-figures") == 0
     rows = json.loads((tmp_path / "results.json").read_text())
     assert {(r["maps"], r["planner"]) for r in rows} == {
         (m, p) for m in ("8x8", "16x16") for p in ("A*", "view", "map")}

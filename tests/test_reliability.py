@@ -289,7 +289,7 @@ def test_two_evals_on_one_out_then_sigterm_mid_suite(tmp_path, capsys):
     assert len(list((out / "shards").glob("*_*.json"))) == 4
     assert not (out / locks.LOCK_FILE).exists() and not list(out.rglob("*.tmp"))
 
-    assert _main(*map(str, args), "--resume") == 0
+    assert _main(*map(str, args), "--resume", "--no-figures") == 0
     n = load_config("smoke").eval.quick_maps_per_size  # shards of 1 query
     assert f"{n - 4} shards computed, 4 reused" in capsys.readouterr().out
     rows = json.loads((out / "results.json").read_text())
