@@ -27,11 +27,14 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 # have tolerances, and every process the suite starts inherits the flag, so the
 # bit-for-bit comparisons between processes compare like with like. LLVM's expensive
 # passes are skipped too: that shortened the compile-heavy test files a little more in
-# paired runs, and moved the whole suite less than the machine's noise (benchmarks/
-# README.md, "The test suite"). An XLA_FLAGS that sets either flag itself is kept.
-# benchmarks/ and users keep XLA's defaults.
+# paired runs, and moved the whole suite less than the machine's noise. XLA's older
+# fusion emitters (LLVM IR built directly, not through MLIR) compile these programs in
+# about three quarters of the CPU time (benchmarks/README.md, "The test suite"). An
+# XLA_FLAGS that sets any of the flags itself is kept. benchmarks/ and users keep XLA's
+# defaults.
 for _flag, _value in (("xla_backend_optimization_level", "1"),
-                      ("xla_llvm_disable_expensive_passes", "true")):
+                      ("xla_llvm_disable_expensive_passes", "true"),
+                      ("xla_cpu_use_fusion_emitters", "false")):
     if _flag not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
                                                          f"--{_flag}={_value}"]))
