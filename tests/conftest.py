@@ -29,12 +29,14 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
 # passes are skipped too: that shortened the compile-heavy test files a little more in
 # paired runs, and moved the whole suite less than the machine's noise. XLA's older
 # fusion emitters (LLVM IR built directly, not through MLIR) compile these programs in
-# about three quarters of the CPU time (benchmarks/README.md, "The test suite"). An
-# XLA_FLAGS that sets any of the flags itself is kept. benchmarks/ and users keep XLA's
-# defaults.
+# about three quarters of the CPU time, and one LLVM module a program (not split for
+# parallel code generation: the suite keeps both cores busy anyway) in about 10% less
+# again (benchmarks/README.md, "The test suite"). An XLA_FLAGS that sets any of the
+# flags itself is kept. benchmarks/ and users keep XLA's defaults.
 for _flag, _value in (("xla_backend_optimization_level", "1"),
                       ("xla_llvm_disable_expensive_passes", "true"),
-                      ("xla_cpu_use_fusion_emitters", "false")):
+                      ("xla_cpu_use_fusion_emitters", "false"),
+                      ("xla_cpu_parallel_codegen_split_count", "1")):
     if _flag not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"),
                                                          f"--{_flag}={_value}"]))
