@@ -141,7 +141,8 @@ class _LoopState:
     generated: jax.Array  # (B, ceil(H*W / 8)) uint8 union, as bits
     rolled: jax.Array  # (B, H, W) bool: cells on any member's rollout
     expansions: jax.Array  # (B,) int32 expansions summed over the A* calls
-    broken: jax.Array  # (B,) bool: a segment's A* failed or outgrew segment_cells
+    broken: jax.Array  # (B,) bool: a segment's A* failed or outgrew segment_cells, or
+    # an iteration's segments together outgrew its trace (trail.walk_of_segments)
     it: jax.Array  # () int32
 
 

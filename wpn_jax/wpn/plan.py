@@ -74,9 +74,10 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
         state = jax.tree.map(np.asarray, state)
     if state.broken.any():
         raise InvariantError(
-            f"waypoint loop: a segment's A* failed or outgrew {segment_cells(max_it)} cells "
-            f"on queries {np.flatnonzero(state.broken)[:10].tolist()} (the kernel's trace is "
-            "free, so this is a bug: please report it with the maps)")
+            f"waypoint loop: a segment's A* failed or outgrew {segment_cells(max_it)} cells, "
+            "or an iteration's segments together outgrew the kernel's trace, on queries "
+            f"{np.flatnonzero(state.broken)[:10].tolist()} (the trace is free, so this is a "
+            "bug: please report it with the maps)")
     # Erasing loops needs the final path's cells, whether or not paths are returned.
     final = astar.plan_batch(grids, state.cur, goals, return_masks=True,
                              max_path_len=h * w if return_paths or erase_loops else 0)
