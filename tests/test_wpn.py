@@ -127,7 +127,7 @@ def test_the_trail_grows_by_its_taken_segments_cell_by_cell_with_loops_erased():
     # each segment starts at the last taken one's end, untaken segments hold junk. Two
     # iterations in turn give erase_loops of the whole walk (the start, then every taken
     # segment's cells after its first).
-    from wpn_jax.wpn.trail import _extend_trail, _Trail, walk_of_segments
+    from wpn_jax.wpn.trail import _extend_trail, _Trail, _walk_of_segments
 
     rng = np.random.default_rng(0)
     side, num_maps, num_segments, seg_cells = 5, 32, 4, 9  # at most 2 new cells a segment
@@ -146,7 +146,7 @@ def test_the_trail_grows_by_its_taken_segments_cell_by_cell_with_loops_erased():
             for k in np.flatnonzero(taken[b]):
                 paths[b, k, 0] = walks[b][-1]
                 walks[b] += [tuple(c) for c in paths[b, k, 1:lengths[b, k]]]
-        walk, count = walk_of_segments(jnp.asarray(paths), jnp.asarray(lengths),
+        walk, count = _walk_of_segments(jnp.asarray(paths), jnp.asarray(lengths),
                                        jnp.asarray(taken))
         np.testing.assert_array_equal(count, np.where(taken, lengths - 1, 0).sum(axis=1))
         trail = _extend_trail(trail, walk, count)

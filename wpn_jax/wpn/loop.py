@@ -30,7 +30,7 @@ from wpn_jax.checks import check_bool, check_int
 from wpn_jax.errors import PlanningInputError
 from wpn_jax.metrics import move_counts
 from wpn_jax.wpn.bagging import _member_traces, bag_winner
-from wpn_jax.wpn.trail import _extend_trail, _Trail, walk_of_segments
+from wpn_jax.wpn.trail import _extend_trail, _Trail, _walk_of_segments
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,7 +142,7 @@ class _LoopState:
     rolled: jax.Array  # (B, H, W) bool: cells on any member's rollout
     expansions: jax.Array  # (B,) int32 expansions summed over the A* calls
     broken: jax.Array  # (B,) bool: a segment's A* failed or outgrew segment_cells, or
-    # an iteration's segments together outgrew its trace (trail.walk_of_segments)
+    # an iteration's segments together outgrew its trace (trail._walk_of_segments)
     it: jax.Array  # () int32
 
 
@@ -294,7 +294,7 @@ def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _L
     trail = s.trail
     broken = broken.any(axis=1)
     if trail is not None:
-        walk, walk_len = walk_of_segments(res.path, res.path_len, taken)
+        walk, walk_len = _walk_of_segments(res.path, res.path_len, taken)
         broken = broken | (walk_len > walk.shape[1])
         trail = _extend_trail(trail, walk, walk_len)
     return s.replace(

@@ -2,8 +2,8 @@
 
 The joined path revisits a cell whenever the kernel walked into a dead end and came back;
 each revisit's loop is cut out as the path is joined (keep the path up to the cell's
-first visit, go on from there). The trail grows on the device inside the loop
-(:func:`_extend_trail`, ``jax.numpy``); the final A* path joins it on the host
+first visit, go on from there). The trail grows on the device inside the loop, cell by
+cell (:func:`_extend_trail`, ``jax.numpy``); the final A* path joins it on the host
 (:func:`_erased`, NumPy), with the same place lookups (``xp``).
 """
 
@@ -52,7 +52,7 @@ def _first_return(places, valid, no_return, xp):
     return xp.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
 
 
-def walk_of_segments(path, path_len, taken):
+def _walk_of_segments(path, path_len, taken):
     """The cells the taken segments (B, K, L, 2) of an iteration add to the joined path,
     in order, each segment's first cell left out (it is the one before's last, or the
     trail's end): (B, L - 1, 2), then each map's count (B,). L - 1 cells hold them all:
@@ -88,14 +88,13 @@ def _extend_trail(trail: _Trail, walk, walk_len) -> _Trail:
     def join(step, t: _Trail) -> _Trail:
         rows, cols = walk[:, step, 0], walk[:, step, 1]
         valid = step < walk_len
-        flat = rows * width + cols
-        place = t.place[batch, rows, cols]
-        written = t.cells[batch, jnp.maximum(place, 0)]
-        on = valid & (place >= 0) & (place <= t.end) & (written == flat)
+        place = _places(t, rows[:, None], cols[:, None], jnp)[:, 0]
+        on = valid & (place >= 0)
         end = jnp.where(on, place, t.end + valid)
         write = valid & ~on
         return _Trail(
-            cells=t.cells.at[batch, jnp.where(write, end, no_place)].set(flat, mode="drop"),
+            cells=t.cells.at[batch, jnp.where(write, end, no_place)].set(rows * width + cols,
+                                                                         mode="drop"),
             place=t.place.at[batch, jnp.where(write, rows, height), cols].set(end,
                                                                               mode="drop"),
             end=end)
