@@ -131,8 +131,8 @@ def test_released_programs_give_back_their_memory_mappings():
     before = mappings()
     plan_on([9, 10])
     grown = mappings() - before
-    # About 50 each under the suite's XLA flags (one LLVM module a program), 99 to 104
-    # for the two in runs of 2026-12-18; XLA's defaults split a program and map more.
+    # About 50 each under the suite's XLA flags (one LLVM module a program): 99 to 104
+    # for the two in runs of 2026-12-18, over 100 in every run before that flag.
     assert grown > 40, grown
     distributed.release_programs()
     left = mappings() - before

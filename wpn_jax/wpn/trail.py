@@ -38,8 +38,9 @@ def _places(trail: _Trail, rows, cols, xp):
     return xp.where(on, place, -1)
 
 
-def _first_return(places, valid, no_return, xp):
-    """Where segments that start at the trail's end first come back to it.
+def _first_return(places, valid, no_return):
+    """Where segments that start at the trail's end first come back to it (NumPy: the
+    final A* path's join, :func:`_erased`).
 
     ``places`` (B, L): each segment cell's place on the trail (-1 off it). Returns the
     smallest place a valid cell has and that cell's position in the segment, (B,) each.
@@ -47,9 +48,9 @@ def _first_return(places, valid, no_return, xp):
     trail up to that place, then the segment after that position. Rows without a valid
     cell give ``no_return`` and position 0.
     """
-    key = xp.where(valid & (places >= 0), places, no_return)
-    pos = xp.argmin(key, axis=1).astype(np.int32)
-    return xp.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
+    key = np.where(valid & (places >= 0), places, no_return)
+    pos = np.argmin(key, axis=1).astype(np.int32)
+    return np.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
 
 
 def _walk_of_segments(path, path_len, taken):
@@ -112,7 +113,7 @@ def _erased(trail: _Trail, final):
     valid = final.success[:, None] & (steps < final.path_len[:, None])
     rows, cols = np.maximum(final_path[..., 0], 0), np.maximum(final_path[..., 1], 0)
     cut, pos = _first_return(_places(trail, rows, cols, np), valid,
-                             np.int32(trail.cells.shape[1]), np)
+                             np.int32(trail.cells.shape[1]))
     cut = np.where(final.success, cut, trail.end)
     path_len = (cut + 1 + np.where(final.success, final.path_len - 1 - pos, 0)).astype(np.int32)
     path = np.full((len(cut), int(path_len.max()), 2), -1, np.int32)
