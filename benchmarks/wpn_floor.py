@@ -17,16 +17,16 @@ Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds th
 3. Where a waypoint planner's time goes, by wall-clock subtraction (no profiler), with
    wrappers installed in this process only: of ``wpn.plan``'s jitted loop (timed to its
    end) and of the host side of ``astar.plan_segments_callback`` (each call's seconds,
-   its ``plan_batch``'s, its planned segments, the bytes it gets and gives back). Each round is
-   back to back: the call, then each part alone: the rollouts (each iteration's batch
-   level, ``wpn.batch_levels`` of its active maps as read from the callback's planned
-   segments, ``max_it`` steps of every member group by ``rollout.rollout_body``, the ray
-   tables built once as in the loop), their LSTM steps alone, the host boundary (as many
-   do-nothing ``jax.pure_callback`` calls with the same operands and results; also with
-   only the cells crossing: no maps in, no searched cells out) and the final A*
-   (``astar.plan_batch`` as ``wpn.plan_batch`` calls it). The round with the fastest
-   call is shown. Remainder = loop - rollouts - host function - boundary; after the
-   loop: the final A*, the joining and the copies.
+   its ``plan_segments``', its planned segments, the bytes it gets and gives back).
+   Each round is back to back: the call, then each part alone: the rollouts (each
+   iteration's batch level, ``wpn.batch_levels`` of its active maps as read from the
+   callback's planned segments, ``max_it`` steps of every member group by
+   ``rollout.rollout_body``, the ray tables built once as in the loop), their LSTM steps
+   alone, the host boundary (as many do-nothing ``jax.pure_callback`` calls with the same
+   operands and results; also with only the cells crossing: no maps in, no searched cells
+   out) and the final A* (``astar.plan_segments`` as ``wpn.plan_batch`` calls it). The
+   round with the fastest call is shown. Remainder = loop - rollouts - host function -
+   boundary; after the loop: the final A*, the joining and the copies.
 4. The floor: LSTM map-steps per query (each active map's ``max_it`` steps per iteration,
    every member) x multiply-adds per step (the 2-D weights of each member, read from the
    loaded kernels: its LSTM cells and head; the features have no matmul) at this
@@ -78,7 +78,7 @@ def query_set(size: int, count: int):
 
 class HostCall(NamedTuple):
     seconds: float  # the host function, entry to exit
-    search: float  # of which astar.plan_batch
+    search: float  # of which astar.plan_segments
     active: int  # segments it plans
     planned: tuple  # of which at each of the K waypoint steps
     bytes_in: int  # what the host got
@@ -118,10 +118,10 @@ def install_probes() -> None:
     """Wrap the loop and the callback's host side, before the loop is first traced (the
     host function is bound when plan_callback is traced)."""
     for module, name in ((wpn_plan, "_loop"), (astar_callback, "_segments_host"),
-                         (astar_callback, "plan_batch")):
+                         (astar_callback, "plan_segments")):
         if not hasattr(module, name):
             sys.exit(f"{module.__name__}.{name} is gone: update install_probes")
-    host, search = astar_callback._segments_host, astar_callback.plan_batch
+    host, search = astar_callback._segments_host, astar_callback.plan_segments
 
     def timed_search(*args, **kwargs):
         began = time.perf_counter()
@@ -141,7 +141,7 @@ def install_probes() -> None:
         return out
 
     wpn_plan._loop = _TimedLoop(wpn_plan._loop)
-    astar_callback._segments_host, astar_callback.plan_batch = timed_host, timed_search
+    astar_callback._segments_host, astar_callback.plan_segments = timed_host, timed_search
 
 
 def seconds_of(fn) -> float:
@@ -286,9 +286,9 @@ def part_programs(kernel, loop, grids, starts, goals, res, calls, levels) -> dic
     for minimal in (False, True):
         parts["minimal" if minimal else "boundary"] = functools.partial(
             boundary_calls, g, s, t, steps, seg, calls, minimal)
-    parts["final"] = functools.partial(astar.plan_batch, grids, res.last_waypoint, goals,
-                                       return_masks=True,
-                                       max_path_len=grids.shape[-2] * grids.shape[-1])
+    parts["final"] = functools.partial(wpn_plan._final_search, astar.pack_cells(grids, np),
+                                       grids.shape[-2:], res.last_waypoint, goals,
+                                       with_path=loop.erase_loops)
     return parts
 
 
@@ -383,6 +383,8 @@ def compile_child(size: int, batches, kernels, options) -> list[dict]:
     grids, starts, goals = query_set(size, max(batches))
     began = time.perf_counter()
     astar.plan_batch(grids, starts, goals, return_masks=True)  # numba, cached or not
+    astar.plan_segments(astar.pack_cells(grids, np), grids.shape[-2:], starts[:, None],
+                        goals[:, None], np.ones((len(grids), 1), bool), max_path_len=1)
     numba_s, rows = time.perf_counter() - began, []
     for batch in batches:
         row = dict(size=size, batch=batch, levels=wpn.batch_levels(batch), numba_s=numba_s,
@@ -441,7 +443,7 @@ BREAKDOWN_ROWS = (
     ("- rollouts (ray tables once; each iteration's level, every member)", share("rollouts")),
     ("  - of which the LSTM steps alone", share("lstm")),
     ("- A* segments: the host function", share("host")),
-    ("  - of which astar.plan_batch", share("search")),
+    ("  - of which astar.plan_segments", share("search")),
     ("- host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
     ("- remainder (loop overhead: chain, masks, trail, gathers, levels)", share("remainder")),
     ("after the loop (host)", share("after")),

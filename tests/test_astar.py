@@ -360,15 +360,18 @@ def test_plan_batch_names_the_bad_query():
         astar.plan_batch(grids, starts, goals)
 
 
-def _count_host_calls(monkeypatch):
+def _count_host_calls(monkeypatch, name="plan_batch"):
+    """The queries of each call the callbacks make to ``name`` (``plan_segments``: its
+    active segments)."""
     calls = []
-    original = astar.plan_batch
+    original = getattr(astar, name)
 
     def counting(*args, **kwargs):
-        calls.append(len(args[1]))
+        calls.append(int(np.count_nonzero(args[4])) if name == "plan_segments"
+                     else len(args[1]))
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(astar.callback, "plan_batch", counting)  # what the callback calls
+    monkeypatch.setattr(astar.callback, name, counting)  # what the callback calls
     return calls
 
 
@@ -437,7 +440,7 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
     starts = np.stack([p[0] for p in pairs]).astype(np.int32)
     goals = np.stack([p[1] for p in pairs]).astype(np.int32)
     active = np.array([[1, 1, 0], [0, 0, 0], [1, 0, 1], [0, 1, 0], [1, 1, 1]], bool)
-    calls = _count_host_calls(monkeypatch)
+    calls = _count_host_calls(monkeypatch, "plan_segments")
     bits = astar.pack_cells(jnp.asarray(grids[0] if shared else grids))
     solve = jax.jit(lambda b, s, t, a: astar.plan_segments_callback(b, (13, 21), s, t, a,
                                                                     max_path_len=40))
@@ -452,10 +455,12 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
         for k in range(3):
             if not active[b, k]:
                 assert not out.success[b, k] and out.path_len[b, k] == 0
+                assert out.length[b, k] == np.inf
                 assert out.expansions[b, k] == 0 and (out.path[b, k] == -1).all()
                 continue
             optimal = distances[k, goals[b, k, 0] * 21 + goals[b, k, 1]]
             assert out.success[b, k] == np.isfinite(optimal)
+            assert out.length[b, k] == pytest.approx(optimal, rel=1e-6)
             if out.success[b, k]:
                 path = out.path[b, k, :out.path_len[b, k]]
                 _assert_legal(grids[b], path, starts[b, k], goals[b, k], optimal)
@@ -464,6 +469,28 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
             union_e |= one.expanded_mask
             union_g |= one.generated_mask
         assert (expanded[b] == union_e).all() and (generated[b] == union_g).all()
+
+
+def test_count_cells_counts_the_packed_masks():
+    masks = np.random.default_rng(3).random((4, 13, 21)) < 0.3  # 273 cells: a padded byte
+    counts = astar.count_cells(astar.pack_cells(masks, np))
+    assert counts.tolist() == masks.sum(axis=(1, 2)).tolist()
+
+
+@pytest.mark.parametrize("cell, what", [((3, 1), "blocked on"), ((4, 0), "off")])
+def test_segments_name_a_blocked_or_off_map_cell(cell, what):
+    """A segment's start or goal on an obstacle or off the map is refused, naming the
+    segment, its map and the cell (the waypoint loop's traces never give one)."""
+    grids = np.zeros((2, 4, 4), bool)
+    grids[1, 3, 1] = True
+    bits = astar.pack_cells(grids, np)
+    starts = np.zeros((2, 2, 2), np.int32)
+    goals = np.zeros((2, 2, 2), np.int32)
+    goals[1, 1] = cell
+    active = np.array([[1, 0], [1, 1]], bool)
+    with pytest.raises(PlanningInputError, match=rf"segment 1 of map 1: the goal \[{cell[0]}, "
+                       rf"{cell[1]}\] is {what} the 4x4 map"):
+        astar.plan_segments(bits, (4, 4), starts, goals, active, max_path_len=8)
 
 
 def test_segments_callback_takes_b_k_cells():

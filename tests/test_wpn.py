@@ -15,6 +15,7 @@ import pytest
 from flax import nnx
 from hypothesis import HealthCheck, given, settings
 
+import wpn_jax.wpn.plan as wpn_plan
 from wpn_jax import config, planners, rollout, train_state, wpn
 from wpn_jax.errors import PlanningInputError
 
@@ -290,9 +291,13 @@ def pocket():
     return grid, np.array([[3, 0]]), np.array([[3, 8]])
 
 
-def test_a_dead_end_walked_in_and_out_is_cut_from_the_path(kernels):
+@pytest.mark.parametrize("final_cells", [None, 3])
+def test_a_dead_end_walked_in_and_out_is_cut_from_the_path(kernels, monkeypatch, final_cells):
     # The towards-goal kernel walks east into the pocket and stays at its back wall; the
-    # final A* walks back out along row 3 and around the pocket.
+    # final A* walks back out along row 3 and around the pocket. final_cells 3: its path
+    # outgrows the first buffer and is searched again with room for all of it.
+    if final_cells is not None:
+        monkeypatch.setattr(wpn_plan, "FINAL_PATH_CELLS", final_cells)
     grid, start, goal = pocket()
     joined = wpn.plan_batch(kernels["towards"], grid, start, goal, max_it=2,
                             erase_loops=False)

@@ -1,8 +1,9 @@
 """The A* local kernel: exact A*, weighted A*, Dijkstra and greedy best-first on a grid.
 
-``plan`` (one query), ``plan_batch`` (many, one compiled loop), ``plan_callback`` (a
+``plan`` (one query), ``plan_batch`` (many, one compiled loop), ``plan_segments`` (many
+segments a map, maps and searched cells as bits), ``plan_callback`` (a
 ``jax.pure_callback`` for jit / vmap / lax loops) and ``plan_segments_callback`` (the
-waypoint loop's: many segments a map in one host call) share one numba search (compiled
+waypoint loop's: ``plan_segments`` in one host call) share one numba search (compiled
 twice: for the named heuristics, and with per-cell estimates and re-opening) over a
 padded, flat copy of the grid (an obstacle border removes bounds checks). The open list
 is a binary heap on preallocated arrays with one int64 key per entry; the expanded cell's
@@ -33,7 +34,7 @@ Where: :mod:`.search` (``plan``, ``plan_batch``), :mod:`.callback` (``plan_callb
 from wpn_jax.astar.callback import (
     CALLBACK_PROGRAM_LOCK,
     CallbackResult,
-    SegmentsResult,
+    count_cells,
     pack_cells,
     plan_callback,
     plan_segments_callback,
@@ -48,9 +49,17 @@ from wpn_jax.astar.heuristics import (
     is_consistent,
 )
 from wpn_jax.astar.inputs import check_grid
-from wpn_jax.astar.search import BatchPlanResult, PlanResult, plan, plan_batch
+from wpn_jax.astar.search import (
+    BatchPlanResult,
+    PlanResult,
+    SegmentsResult,
+    plan,
+    plan_batch,
+    plan_segments,
+)
 
 __all__ = ["CALLBACK_PROGRAM_LOCK", "HEURISTICS", "TIE_BREAKS", "BatchPlanResult",
            "CallbackResult", "Consistency", "PlanResult", "SegmentsResult", "check_grid",
-           "heuristic_is_admissible", "heuristic_map", "is_consistent", "pack_cells", "plan",
-           "plan_batch", "plan_callback", "plan_segments_callback", "unpack_cells"]
+           "count_cells", "heuristic_is_admissible", "heuristic_map", "is_consistent",
+           "pack_cells", "plan", "plan_batch", "plan_callback", "plan_segments",
+           "plan_segments_callback", "unpack_cells"]

@@ -18,7 +18,7 @@ import wpn_jax
 from wpn_jax.astar.heuristics import _check_heuristic_array, _named_input
 from wpn_jax.astar.inputs import _check_diagonal_cost
 from wpn_jax.astar.options import _options
-from wpn_jax.astar.search import plan_batch
+from wpn_jax.astar.search import SegmentsResult, plan_batch, plan_segments
 from wpn_jax.errors import EnvironmentSetupError, PlanningInputError
 
 
@@ -125,18 +125,6 @@ def _callback_host(grid, start, goal, active, *estimates, max_path_len, float_dt
         res.path.reshape((*lead, max_path_len, 2)), res.path_len.reshape(lead))
 
 
-class SegmentsResult(NamedTuple):
-    """``plan_segments_callback``'s outputs: per segment (B, K), and per map the union of
-    the cells its segments searched, as bits (:func:`pack_cells`)."""
-
-    success: jax.Array  # (B, K) bool
-    expansions: jax.Array  # (B, K) int32, re-expansions included
-    path: jax.Array  # (B, K, max_path_len, 2) int32, padded with -1
-    path_len: jax.Array  # (B, K) int32
-    expanded_bits: jax.Array  # (B, ceil(H*W / 8)) uint8: cells any segment closed
-    generated_bits: jax.Array  # (B, ceil(H*W / 8)) uint8: cells any segment generated
-
-
 def pack_cells(masks, xp=jnp):
     """(..., H, W) bool masks as (..., ceil(H*W / 8)) uint8 bits (``xp``: jnp or np)."""
     return xp.packbits(masks.reshape(*masks.shape[:-2], -1), axis=-1)
@@ -148,14 +136,23 @@ def unpack_cells(bits, shape, xp=np):
     return cells.reshape(*bits.shape[:-1], *shape).astype(bool)
 
 
+_CELLS_IN_BYTE = np.array([bin(byte).count("1") for byte in range(256)], np.uint8)
+
+
+def count_cells(bits):
+    """Cells set in masks packed by :func:`pack_cells`, (...,) int64 (NumPy)."""
+    bits = np.asarray(bits, np.uint8)
+    # np.bitwise_count (NumPy 2) is a few times faster than the table NumPy 1.26 needs.
+    per_byte = (np.bitwise_count(bits) if hasattr(np, "bitwise_count")
+                else np.take(_CELLS_IN_BYTE, bits))
+    return per_byte.sum(axis=-1, dtype=np.int64)
+
+
 def plan_segments_callback(grid_bits, shape, starts, goals, active, *,
                            max_path_len: int) -> SegmentsResult:
-    """Exact octile A* (``astar.plan``'s defaults) on the active segments of B maps, K
-    segments a map, in one host call; usable inside jit and lax loops (not under vmap).
-
-    ``grid_bits``: the maps as :func:`pack_cells` packs them, (B, P), or one shared map
-    (P,); ``shape``: their (H, W). ``starts`` / ``goals`` (B, K, 2), ``active`` (B, K).
-    Only the active segments are planned; the others give no path and no cells. Run the
+    """:func:`~wpn_jax.astar.search.plan_segments` (exact octile A* on the active
+    segments of B maps, K segments a map) in one host call; usable inside jit and lax
+    loops (not under vmap). Its arguments are that function's. Run the
     program holding :data:`CALLBACK_PROGRAM_LOCK`, as for :func:`plan_callback`.
     """
     num_maps, num_segments = active.shape
@@ -166,45 +163,22 @@ def plan_segments_callback(grid_bits, shape, starts, goals, active, *,
     _check_callback_threads("plan_segments_callback")
     bits = grid_bits.shape[-1]
     scalar = jax.ShapeDtypeStruct((num_maps, num_segments), jnp.int32)
+    float_dtype = jnp.asarray(0.0).dtype
     shapes = SegmentsResult(
-        jax.ShapeDtypeStruct((num_maps, num_segments), jnp.bool_), scalar,
+        jax.ShapeDtypeStruct((num_maps, num_segments), jnp.bool_),
+        jax.ShapeDtypeStruct((num_maps, num_segments), float_dtype), scalar,
         jax.ShapeDtypeStruct((num_maps, num_segments, max_path_len, 2), jnp.int32), scalar,
         jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8),
         jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8))
-    host = functools.partial(_segments_host, shape=tuple(shape), max_path_len=max_path_len)
+    host = functools.partial(_segments_host, shape=tuple(shape), max_path_len=max_path_len,
+                             float_dtype=float_dtype)
     return jax.pure_callback(host, shapes, grid_bits, starts, goals, active)
 
 
-def _segments_host(grid_bits, starts, goals, active, *, shape, max_path_len):
-    """Host side of plan_segments_callback: the active segments in one ``plan_batch``,
-    scattered back."""
-    num_maps, num_segments = active.shape
-    which, seg = np.nonzero(np.asarray(active))
-    n = len(which)
-    success = np.zeros((num_maps, num_segments), np.bool_)
-    expansions = np.zeros((num_maps, num_segments), np.int32)
-    path = np.full((num_maps, num_segments, max_path_len, 2), -1, np.int32)
-    path_len = np.zeros((num_maps, num_segments), np.int32)
-    bits = -(-shape[0] * shape[1] // 8)
-    expanded = np.zeros((num_maps, bits), np.uint8)
-    generated = np.zeros((num_maps, bits), np.uint8)
-    if n:
-        grids = unpack_cells(np.asarray(grid_bits), shape)
-        res = plan_batch(grids if grids.ndim == 2 else grids[which],
-                         np.asarray(starts)[which, seg], np.asarray(goals)[which, seg],
-                         max_path_len=max_path_len, return_masks=True)
-        success[which, seg] = res.success
-        expansions[which, seg] = res.expansions
-        path[which, seg] = res.path
-        path_len[which, seg] = res.path_len
-        # The unions as bits, a waypoint step at a time: a map has one segment a step.
-        # (np.logical_or.reduceat over the masks took 10x as long.)
-        for union, masks in ((expanded, res.expanded_mask), (generated, res.generated_mask)):
-            masks = pack_cells(masks, np)
-            for k in np.unique(seg):
-                rows = seg == k
-                union[which[rows]] |= masks[rows]
-    return SegmentsResult(success, expansions, path, path_len, expanded, generated)
+def _segments_host(grid_bits, starts, goals, active, *, shape, max_path_len, float_dtype):
+    """Host side of plan_segments_callback: :func:`~wpn_jax.astar.search.plan_segments`."""
+    res = plan_segments(grid_bits, shape, starts, goals, active, max_path_len=max_path_len)
+    return res._replace(length=res.length.astype(float_dtype))
 
 
 def _check_callback_threads(name: str) -> None:

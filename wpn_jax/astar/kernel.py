@@ -308,6 +308,56 @@ def _plan_many_general(grids, starts, goals, active, opts, hmaps, ws, want_masks
 
 
 @njit(cache=True, nogil=True)
+def _fill_blocked_bits(bits, h, w, blocked, wp):
+    """Copy a map packed as bits (``pack_cells``: row-major, a byte's first cell in its
+    high bit) into the padded buffer, so that the host never unpacks whole batches."""
+    for r in range(h):
+        row = (r + 1) * wp + 1
+        for c in range(w):
+            j = r * w + c
+            blocked[row + c] = (bits[j >> 3] >> (7 - (j & 7))) & 1 != 0
+
+
+@njit(cache=True, nogil=True)
+def _or_bits(ws, generated, closed, wp, w, ebits, gbits):
+    """OR the search's generated cells, and the expanded ones among them, into a map's
+    unions as bits: O(generated), no per-search mask."""
+    mark, cells = ws[3], ws[7]
+    for j in range(generated):
+        p = cells[j]
+        cell = (p // wp - 1) * w + p % wp - 1
+        bit = np.uint8(0x80 >> (cell & 7))
+        gbits[cell >> 3] |= bit
+        if mark[p] == closed or (mark[p] & _REOPENED) != 0:
+            ebits[cell >> 3] |= bit
+
+
+@njit(cache=True, nogil=True)
+def _plan_segments(grid_bits, h, w, which, seg, starts, goals, opts, hmap, ws, out):
+    """Octile A* for segments ``(which[i], seg[i])`` of maps packed as bits (one shared
+    row, or one a map; ``which`` ascending, so each map is unpacked once), writing each
+    result at its (map, segment) and OR-ing its searched cells into its map's unions."""
+    success, length, expansions, path, path_len, ebits, gbits = out
+    wp = w + 2
+    filled = -1
+    for i in range(which.shape[0]):
+        b, k = which[i], seg[i]
+        gi = 0 if grid_bits.shape[0] == 1 else b
+        if gi != filled:
+            _fill_blocked_bits(grid_bits[gi], h, w, ws[0], wp)
+            filled = gi
+        si = (starts[i, 0] + 1) * wp + starts[i, 1] + 1
+        ti = (goals[i, 0] + 1) * wp + goals[i, 1] + 1
+        found, _, generated, expansions[b, k], closed = _search_named(ws, wp, si, ti, opts,
+                                                                      hmap)
+        _or_bits(ws, generated, closed, wp, w, ebits[b], gbits[b])
+        if found:
+            success[b, k] = True
+            length[b, k] = ws[1][ti]
+            path_len[b, k] = _walk_path(ws[2], si, ti, wp, path[b, k])
+
+
+@njit(cache=True, nogil=True)
 def _inconsistent_moves(blocked, h, wp, diag, cc):
     """Over the legal moves a -> b between free cells: how many have h(a) > c(a, b) + h(b)
     beyond float rounding, the largest such excess, and its a and b (padded indices)."""

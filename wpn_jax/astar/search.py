@@ -5,12 +5,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
-from wpn_jax.astar.heuristics import _heuristic_input, _needs_general
+from wpn_jax.astar.heuristics import _NO_MAPS, _heuristic_input, _needs_general
 from wpn_jax.astar.inputs import _as_cells, _check_diagonal_cost, _read_only, check_grid
-from wpn_jax.astar.kernel import _plan_many, _plan_many_general, _plan_one, _plan_one_general
+from wpn_jax.astar.kernel import (
+    _plan_many,
+    _plan_many_general,
+    _plan_one,
+    _plan_one_general,
+    _plan_segments,
+)
 from wpn_jax.astar.options import _options, _workspace
 from wpn_jax.checks import check_cell
 from wpn_jax.errors import PlanningInputError
@@ -43,6 +50,20 @@ class BatchPlanResult:
     generated_mask: np.ndarray | None  # (N, H, W) bool
     path: np.ndarray  # (N, max_path_len, 2) int32, padded with -1
     path_len: np.ndarray  # (N,) int32 cells on the path (may exceed max_path_len)
+
+
+class SegmentsResult(NamedTuple):
+    """Per segment (B, K) of B maps, K segments a map (:func:`plan_segments`; as JAX
+    arrays, ``plan_segments_callback``), and per map the union of the cells its segments
+    searched, as bits (``pack_cells``)."""
+
+    success: np.ndarray  # (B, K) bool
+    length: np.ndarray  # (B, K) float64 (the callback: float32 unless x64), inf if not found
+    expansions: np.ndarray  # (B, K) int32, re-expansions included
+    path: np.ndarray  # (B, K, max_path_len, 2) int32, padded with -1
+    path_len: np.ndarray  # (B, K) int32 cells on the path (may exceed max_path_len)
+    expanded_bits: np.ndarray  # (B, ceil(H*W / 8)) uint8: cells any segment closed
+    generated_bits: np.ndarray  # (B, ceil(H*W / 8)) uint8: cells any segment generated
 
 
 def _check_batch_cells(grids3, starts, goals, active) -> None:
@@ -138,3 +159,58 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
     if not return_masks:
         out["expanded_mask"] = out["generated_mask"] = None
     return BatchPlanResult(**out)
+
+
+def plan_segments(grid_bits, shape, starts, goals, active, *,
+                  max_path_len: int) -> SegmentsResult:
+    """Exact octile A* (:func:`plan`'s defaults) on the active segments of B maps, K
+    segments a map, in one compiled loop: the waypoint loop's local kernel (the host side
+    of ``plan_segments_callback``, and ``wpn.plan_batch``'s final A*).
+
+    ``grid_bits``: the maps as ``pack_cells`` packs them, (B, P), or one shared map (P,);
+    ``shape``: their (H, W). ``starts`` / ``goals`` (B, K, 2), ``active`` (B, K). Only
+    the active segments are planned; the others give no path and no cells. The maps stay
+    packed (each is read from its bits once) and the searched cells go straight into
+    each map's unions: no mask of H x W cells is made per segment. Paths longer than
+    ``max_path_len`` keep their first cells; ``path_len`` still gives the full count.
+    """
+    h, w = (int(x) for x in shape)
+    active = np.asarray(active, np.bool_)
+    starts, goals = np.asarray(starts), np.asarray(goals)
+    if active.ndim != 2 or starts.shape != (*active.shape, 2) or goals.shape != starts.shape:
+        raise PlanningInputError(
+            f"plan_segments: active must be (B, K) and starts and goals (B, K, 2); got "
+            f"{active.shape}, {starts.shape} and {goals.shape}")
+    num_maps, num_segments = active.shape
+    bits = -(-h * w // 8)
+    grid_bits = np.asarray(grid_bits)
+    if grid_bits.dtype != np.uint8 or grid_bits.shape not in ((bits,), (num_maps, bits)):
+        raise PlanningInputError(
+            f"plan_segments: grid_bits must be uint8 of shape ({bits},) or ({num_maps}, "
+            f"{bits}) for {h}x{w} maps, got {grid_bits.dtype} {grid_bits.shape}")
+    if int(max_path_len) < 0:
+        raise PlanningInputError(f"max_path_len must be >= 0, got {max_path_len}")
+    rows = np.ascontiguousarray(grid_bits.reshape(-1, bits))
+    which, seg = np.nonzero(active)
+    cells = [np.asarray(c[which, seg], np.int64) for c in (starts, goals)]
+    for name, c in zip(("start", "goal"), cells, strict=True):
+        inside = (c >= 0).all(axis=1) & (c[:, 0] < h) & (c[:, 1] < w)
+        flat = np.where(inside, c[:, 0] * w + c[:, 1], 0)
+        row = rows[which if len(rows) > 1 else 0, flat >> 3]
+        free = inside & ((row >> (7 - (flat & 7))) & 1 == 0)
+        for i in np.flatnonzero(~free)[:1]:
+            where = "off" if not inside[i] else "blocked on"
+            raise PlanningInputError(
+                f"plan_segments: segment {seg[i]} of map {which[i]}: the {name} "
+                f"{c[i].tolist()} is {where} the {h}x{w} map")
+    out = SegmentsResult(
+        np.zeros(active.shape, np.bool_), np.full(active.shape, np.inf),
+        np.zeros(active.shape, np.int32),
+        np.full((num_maps, num_segments, int(max_path_len), 2), -1, np.int32),
+        np.zeros(active.shape, np.int32), np.zeros((num_maps, bits), np.uint8),
+        np.zeros((num_maps, bits), np.uint8))
+    if len(which):
+        _plan_segments(_read_only(rows), h, w, *map(_read_only, (which, seg, *cells)),
+                       _options((h, w), math.sqrt(2), False, 1.0, False), _NO_MAPS[0],
+                       _workspace(h, w), out)
+    return out

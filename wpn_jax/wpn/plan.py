@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -16,6 +17,10 @@ from wpn_jax.outputs import PlannerOutput
 from wpn_jax.wpn.kernels import GlobalKernel, _abstract_latents, _check_inputs, _latents
 from wpn_jax.wpn.loop import LoopOptions, _loop, segment_cells
 from wpn_jax.wpn.trail import _erased
+
+# Cells of the final A* path a query's buffer holds at first: most paths of a 64 x 64 map
+# fit, and the longer ones are searched again (:func:`_final_search`).
+FINAL_PATH_CELLS = 256
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -79,11 +84,11 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
             f"{np.flatnonzero(state.broken)[:10].tolist()} (the trace is free, so this is a "
             "bug: please report it with the maps)")
     # Erasing loops needs the final path's cells, whether or not paths are returned.
-    final = astar.plan_batch(grids, state.cur, goals, return_masks=True,
-                             max_path_len=h * w if return_paths or erase_loops else 0)
-    emask = astar.unpack_cells(state.expanded, (h, w)) | final.expanded_mask
-    gmask = astar.unpack_cells(state.generated, (h, w)) | final.generated_mask
-    tmask = emask | state.rolled
+    final = _final_search(astar.pack_cells(grids, np), (h, w), state.cur, goals,
+                          with_path=return_paths or erase_loops)
+    expanded_bits = state.expanded | final.expanded_bits
+    generated_bits = state.generated | final.generated_bits
+    touched_bits = expanded_bits | astar.pack_cells(state.rolled, np)
     waypoints = _waypoint_list(state.order, state.count, w)
     joined_length = np.where(final.success, state.straight + DIAGONAL_COST * state.diagonal
                              + final.length, np.inf)
@@ -98,12 +103,13 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
         success=final.success, length=length, joined_length=joined_length, path=path,
         path_len=path_len, waypoints=waypoints, num_waypoints=state.count.astype(np.int32),
         last_waypoint=state.cur.astype(np.int32), kernel_reached=state.kernel_reached,
-        expanded=emask.sum(axis=(1, 2)), generated=gmask.sum(axis=(1, 2)),
+        expanded=astar.count_cells(expanded_bits), generated=astar.count_cells(generated_bits),
         expansions=state.expansions.astype(np.int64) + final.expansions,
-        touched=tmask.sum(axis=(1, 2)),
-        expanded_mask=emask if return_masks else None,
-        generated_mask=gmask if return_masks else None,
-        touched_mask=tmask if return_masks else None, iterations=int(state.it),
+        touched=astar.count_cells(touched_bits),
+        expanded_mask=astar.unpack_cells(expanded_bits, (h, w)) if return_masks else None,
+        generated_mask=astar.unpack_cells(generated_bits, (h, w)) if return_masks else None,
+        touched_mask=astar.unpack_cells(touched_bits, (h, w)) if return_masks else None,
+        iterations=int(state.it),
         seconds=time.perf_counter() - began)
 
 
@@ -115,15 +121,52 @@ def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
                 **static).compile()
 
 
+class _FinalSearch(NamedTuple):
+    """The final A* of each query, from its last waypoint to its goal (NumPy)."""
+
+    success: np.ndarray  # (N,) bool
+    length: np.ndarray  # (N,) float64, inf when not found
+    expansions: np.ndarray  # (N,) int32
+    path: np.ndarray  # (N, L, 2) int32 padded with -1; L = 0 when no path was asked for
+    path_len: np.ndarray  # (N,) int32
+    expanded_bits: np.ndarray  # (N, ceil(H*W / 8)) uint8 (astar.pack_cells)
+    generated_bits: np.ndarray  # (N, ceil(H*W / 8)) uint8
+
+
+def _final_search(grid_bits, shape, cur, goals, *, with_path: bool) -> _FinalSearch:
+    """A* from each last waypoint ``cur`` to its goal (``astar.plan_segments``, one
+    segment a map: maps and searched cells stay bits). The path buffer holds
+    :data:`FINAL_PATH_CELLS` per query (an H x W buffer per query would be most of the
+    work); the few longer paths are searched again with room for all H * W cells."""
+    h, w = shape
+    one = np.ones((len(cur), 1), bool)
+    cells = min(FINAL_PATH_CELLS, h * w) if with_path else 0
+    res = astar.plan_segments(grid_bits, shape, cur[:, None], goals[:, None], one,
+                              max_path_len=cells)
+    final = _FinalSearch(*(x[:, 0] for x in res[:5]), *res[5:])
+    longer = np.flatnonzero(final.path_len > cells) if with_path else ()
+    if len(longer):
+        again = astar.plan_segments(grid_bits if grid_bits.ndim == 1 else grid_bits[longer],
+                                    shape, cur[longer, None], goals[longer, None],
+                                    one[longer], max_path_len=h * w)
+        path = np.full((len(cur), int(final.path_len.max()), 2), -1, np.int32)
+        path[:, :cells] = final.path
+        path[longer] = again.path[:, 0, :path.shape[1]]
+        final = final._replace(path=path)
+    return final
+
+
 def _waypoint_list(order, count, width):
     """(N, K, 2) waypoints in order from the (N, H, W) order map, padded with -1: the
     k-th waypoint is the one cell of rank k (ranks 1 to count, each once), so the ranks
     place the cells without sorting the maps."""
     k = max(int(count.max()), 1)
-    flat = order.reshape(len(order), -1)
-    query, cell = np.nonzero(flat >= 1)
+    flat = order.reshape(-1)
+    # flatnonzero of the flat maps: several times faster than nonzero's two index arrays
+    at = np.flatnonzero(flat >= 1)
+    query, cell = np.divmod(at, order[0].size)
     waypoints = np.full((len(order), k, 2), -1, np.int32)
-    waypoints[query, flat[query, cell] - 1] = np.stack([cell // width, cell % width], -1)
+    waypoints[query, flat[at] - 1] = np.stack([cell // width, cell % width], -1)
     return waypoints
 
 
