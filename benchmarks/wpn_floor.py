@@ -230,9 +230,12 @@ def _boundary_program(batch, height, width, steps, seg, minimal):
     (``minimal``: no maps in, no searched cells out: what a host that kept them would
     need), and the list its host side appends to per call."""
     bits = -(-height * width // 8)
-    res = [np.zeros((batch, steps), bool), np.zeros((batch, steps), np.int32),
-           np.zeros((batch, steps, seg, 2), np.int32), np.zeros((batch, steps), np.int32),
-           *(() if minimal else (np.zeros((batch, bits), np.uint8),) * 2)]
+    # astar.SegmentsResult as the loop asks for it: no path buffers, each map's walk
+    res = [np.zeros((batch, steps), bool), np.zeros((batch, steps), np.float32),
+           np.zeros((batch, steps), np.int32), np.zeros((batch, steps, 0, 2), np.int32),
+           np.zeros((batch, steps), np.int32),
+           *(() if minimal else (np.zeros((batch, bits), np.uint8),) * 2),
+           np.zeros((batch, seg - 1, 2), np.int32)]
     shapes = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in res]
     called = []
 
@@ -248,7 +251,7 @@ def _boundary_program(batch, height, width, steps, seg, minimal):
             moved = jnp.where(acc < 0, cur + 1, cur)
             out = jax.pure_callback(host, shapes, *((moved, nxt, go_on) if minimal
                                                     else (grid_bits, moved, nxt, go_on)))
-            return acc + sum(jnp.ravel(x)[0].astype(jnp.int32) for x in out)
+            return acc + sum(jnp.ravel(x)[0].astype(jnp.int32) for x in out if x.size)
         return jax.lax.fori_loop(0, n, body, jnp.int32(0))
     return jax.jit(run), called
 
@@ -360,7 +363,10 @@ def breakdown(runs, kernel, loop) -> dict:
                      * loop.max_it / t for gr, t in zip(kernel.groups, per_map, strict=True)],
         runs=len(runs), batch=batch, max_it=loop.max_it,
         macs=sum(member_macs(m.params) for m in kernel.members),
-        minimal_bytes=(batch * steps * (2 * 8 + 1), batch * steps * (1 + 4 + 8 * seg + 4)))
+        # what crosses with no maps in and no searched cells out: the segments' cells
+        # and flag in; their success, length, expansions and path_len, and each walk
+        minimal_bytes=(batch * steps * (2 * 8 + 1),
+                       batch * (steps * (1 + 4 + 4 + 4) + 8 * (seg - 1))))
     return total
 
 

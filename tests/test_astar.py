@@ -442,8 +442,8 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
     active = np.array([[1, 1, 0], [0, 0, 0], [1, 0, 1], [0, 1, 0], [1, 1, 1]], bool)
     calls = _count_host_calls(monkeypatch, "plan_segments")
     bits = astar.pack_cells(jnp.asarray(grids[0] if shared else grids))
-    solve = jax.jit(lambda b, s, t, a: astar.plan_segments_callback(b, (13, 21), s, t, a,
-                                                                    max_path_len=40))
+    solve = jax.jit(lambda b, s, t, a: astar.plan_segments_callback(
+        b, (13, 21), s, t, a, max_path_len=40, max_walk_len=120))
     with astar.CALLBACK_PROGRAM_LOCK:
         out = jax.tree.map(np.asarray, solve(bits, starts, goals, active))
     assert calls == [int(active.sum())]
@@ -451,6 +451,7 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
     generated = astar.unpack_cells(out.generated_bits, (13, 21))
     for b in range(5):
         union_e, union_g = np.zeros((13, 21), bool), np.zeros((13, 21), bool)
+        walk = []  # the found paths in segment order, each one's first cell left out
         distances = _graph_distances(grids[b], starts[b], SQRT2, False)
         for k in range(3):
             if not active[b, k]:
@@ -464,11 +465,14 @@ def test_segments_callback_is_one_host_call_with_unions(monkeypatch, shared):
             if out.success[b, k]:
                 path = out.path[b, k, :out.path_len[b, k]]
                 _assert_legal(grids[b], path, starts[b, k], goals[b, k], optimal)
+                walk += path[1:].tolist()
             one = astar.plan(grids[b], starts[b, k], goals[b, k], return_masks=True)
             assert out.expansions[b, k] == one.expansions
             union_e |= one.expanded_mask
             union_g |= one.generated_mask
         assert (expanded[b] == union_e).all() and (generated[b] == union_g).all()
+        assert out.walk[b, :len(walk)].tolist() == walk
+        assert (out.walk[b, len(walk):] == -1).all()
 
 
 def test_count_cells_counts_the_packed_masks():

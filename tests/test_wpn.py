@@ -123,15 +123,14 @@ def erase_loops(path):
     return np.array(kept).reshape(-1, 2)
 
 
-def test_the_trail_grows_by_its_taken_segments_cell_by_cell_with_loops_erased():
-    # Hand-made iterations (cells need not be neighbours: erasing loops does not care):
-    # each segment starts at the last taken one's end, untaken segments hold junk. Two
-    # iterations in turn give erase_loops of the whole walk (the start, then every taken
-    # segment's cells after its first).
-    from wpn_jax.wpn.trail import _extend_trail, _Trail, _walk_of_segments
+def test_the_trail_grows_by_each_walk_cell_by_cell_with_loops_erased():
+    # Hand-made walks (cells need not be neighbours: erasing loops does not care), padded
+    # with junk past their lengths. Two iterations in turn give erase_loops of the whole
+    # walk (the start, then every iteration's cells).
+    from wpn_jax.wpn.trail import _extend_trail, _Trail
 
     rng = np.random.default_rng(0)
-    side, num_maps, num_segments, seg_cells = 5, 32, 4, 9  # at most 2 new cells a segment
+    side, num_maps, walk_cells = 5, 32, 8
     starts = rng.integers(0, side, (num_maps, 2)).astype(np.int32)
     place = np.full((num_maps, side, side), -1, np.int32)
     place[np.arange(num_maps), starts[:, 0], starts[:, 1]] = 0
@@ -140,17 +139,11 @@ def test_the_trail_grows_by_its_taken_segments_cell_by_cell_with_loops_erased():
         end=jnp.zeros(num_maps, jnp.int32))
     walks = [[tuple(s)] for s in starts]
     for _ in range(2):
-        paths = rng.integers(0, side, (num_maps, num_segments, seg_cells, 2)).astype(np.int32)
-        lengths = rng.integers(2, 4, (num_maps, num_segments)).astype(np.int32)
-        taken = rng.random((num_maps, num_segments)) < 0.7
+        walk = rng.integers(0, side, (num_maps, walk_cells, 2)).astype(np.int32)
+        count = rng.integers(0, walk_cells + 1, num_maps).astype(np.int32)
         for b in range(num_maps):
-            for k in np.flatnonzero(taken[b]):
-                paths[b, k, 0] = walks[b][-1]
-                walks[b] += [tuple(c) for c in paths[b, k, 1:lengths[b, k]]]
-        walk, count = _walk_of_segments(jnp.asarray(paths), jnp.asarray(lengths),
-                                       jnp.asarray(taken))
-        np.testing.assert_array_equal(count, np.where(taken, lengths - 1, 0).sum(axis=1))
-        trail = _extend_trail(trail, walk, count)
+            walks[b] += [tuple(c) for c in walk[b, :count[b]]]
+        trail = _extend_trail(trail, jnp.asarray(walk), jnp.asarray(count))
     for b in range(num_maps):
         cells = np.asarray(trail.cells[b, : int(trail.end[b]) + 1])
         got = np.stack([cells // side, cells % side], axis=-1)

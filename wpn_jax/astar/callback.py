@@ -148,8 +148,8 @@ def count_cells(bits):
     return per_byte.sum(axis=-1, dtype=np.int64)
 
 
-def plan_segments_callback(grid_bits, shape, starts, goals, active, *,
-                           max_path_len: int) -> SegmentsResult:
+def plan_segments_callback(grid_bits, shape, starts, goals, active, *, max_path_len: int,
+                           max_walk_len: int = 0) -> SegmentsResult:
     """:func:`~wpn_jax.astar.search.plan_segments` (exact octile A* on the active
     segments of B maps, K segments a map) in one host call; usable inside jit and lax
     loops (not under vmap). Its arguments are that function's. Run the
@@ -169,15 +169,18 @@ def plan_segments_callback(grid_bits, shape, starts, goals, active, *,
         jax.ShapeDtypeStruct((num_maps, num_segments), float_dtype), scalar,
         jax.ShapeDtypeStruct((num_maps, num_segments, max_path_len, 2), jnp.int32), scalar,
         jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8),
-        jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8))
+        jax.ShapeDtypeStruct((num_maps, bits), jnp.uint8),
+        jax.ShapeDtypeStruct((num_maps, max_walk_len, 2), jnp.int32))
     host = functools.partial(_segments_host, shape=tuple(shape), max_path_len=max_path_len,
-                             float_dtype=float_dtype)
+                             max_walk_len=max_walk_len, float_dtype=float_dtype)
     return jax.pure_callback(host, shapes, grid_bits, starts, goals, active)
 
 
-def _segments_host(grid_bits, starts, goals, active, *, shape, max_path_len, float_dtype):
+def _segments_host(grid_bits, starts, goals, active, *, shape, max_path_len, max_walk_len,
+                   float_dtype):
     """Host side of plan_segments_callback: :func:`~wpn_jax.astar.search.plan_segments`."""
-    res = plan_segments(grid_bits, shape, starts, goals, active, max_path_len=max_path_len)
+    res = plan_segments(grid_bits, shape, starts, goals, active, max_path_len=max_path_len,
+                        max_walk_len=max_walk_len)
     return res._replace(length=res.length.astype(float_dtype))
 
 

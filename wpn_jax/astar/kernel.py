@@ -333,19 +333,40 @@ def _or_bits(ws, generated, closed, wp, w, ebits, gbits):
 
 
 @njit(cache=True, nogil=True)
+def _append_walk(parent, s, t, wp, walk, at):
+    """Write the path s..t, s left out, into ``walk`` from ``at`` on (as many cells as
+    fit); return the path's cell count, s included."""
+    count, p = 1, t
+    while p != s:
+        p = parent[p]
+        count += 1
+    p, i = t, at + count - 2
+    while p != s:
+        if i < walk.shape[0]:
+            walk[i, 0], walk[i, 1] = p // wp - 1, p % wp - 1
+        p = parent[p]
+        i -= 1
+    return count
+
+
+@njit(cache=True, nogil=True)
 def _plan_segments(grid_bits, h, w, which, seg, starts, goals, opts, hmap, ws, out):
     """Octile A* for segments ``(which[i], seg[i])`` of maps packed as bits (one shared
     row, or one a map; ``which`` ascending, so each map is unpacked once), writing each
-    result at its (map, segment) and OR-ing its searched cells into its map's unions."""
-    success, length, expansions, path, path_len, ebits, gbits = out
+    result at its (map, segment), appending its path to its map's walk and OR-ing its
+    searched cells into its map's unions."""
+    success, length, expansions, path, path_len, ebits, gbits, walk = out
     wp = w + 2
     filled = -1
+    walked = 0  # cells of the current map's walk so far
     for i in range(which.shape[0]):
         b, k = which[i], seg[i]
         gi = 0 if grid_bits.shape[0] == 1 else b
         if gi != filled:
             _fill_blocked_bits(grid_bits[gi], h, w, ws[0], wp)
             filled = gi
+        if i == 0 or which[i - 1] != b:
+            walked = 0
         si = (starts[i, 0] + 1) * wp + starts[i, 1] + 1
         ti = (goals[i, 0] + 1) * wp + goals[i, 1] + 1
         found, _, generated, expansions[b, k], closed = _search_named(ws, wp, si, ti, opts,
@@ -355,6 +376,7 @@ def _plan_segments(grid_bits, h, w, which, seg, starts, goals, opts, hmap, ws, o
             success[b, k] = True
             length[b, k] = ws[1][ti]
             path_len[b, k] = _walk_path(ws[2], si, ti, wp, path[b, k])
+            walked += _append_walk(ws[2], si, ti, wp, walk[b], walked) - 1
 
 
 @njit(cache=True, nogil=True)

@@ -64,6 +64,8 @@ class SegmentsResult(NamedTuple):
     path_len: np.ndarray  # (B, K) int32 cells on the path (may exceed max_path_len)
     expanded_bits: np.ndarray  # (B, ceil(H*W / 8)) uint8: cells any segment closed
     generated_bits: np.ndarray  # (B, ceil(H*W / 8)) uint8: cells any segment generated
+    walk: np.ndarray  # (B, max_walk_len, 2) int32: each map's found paths in segment
+    # order, joined (each one's first cell left out), padded with -1
 
 
 def _check_batch_cells(grids3, starts, goals, active) -> None:
@@ -161,8 +163,8 @@ def plan_batch(grids, starts, goals, *, active=None, max_path_len: int | None = 
     return BatchPlanResult(**out)
 
 
-def plan_segments(grid_bits, shape, starts, goals, active, *,
-                  max_path_len: int) -> SegmentsResult:
+def plan_segments(grid_bits, shape, starts, goals, active, *, max_path_len: int,
+                  max_walk_len: int = 0) -> SegmentsResult:
     """Exact octile A* (:func:`plan`'s defaults) on the active segments of B maps, K
     segments a map, in one compiled loop: the waypoint loop's local kernel (the host side
     of ``plan_segments_callback``, and ``wpn.plan_batch``'s final A*).
@@ -173,6 +175,9 @@ def plan_segments(grid_bits, shape, starts, goals, active, *,
     packed (each is read from its bits once) and the searched cells go straight into
     each map's unions: no mask of H x W cells is made per segment. Paths longer than
     ``max_path_len`` keep their first cells; ``path_len`` still gives the full count.
+    ``walk``: each map's found paths joined in segment order, its first ``max_walk_len``
+    cells (the waypoint loop's trail grows by it, and needs no path buffer of K x L
+    cells a map; a walk is as long as the sum of its segments' ``path_len - 1``).
     """
     h, w = (int(x) for x in shape)
     active = np.asarray(active, np.bool_)
@@ -188,8 +193,9 @@ def plan_segments(grid_bits, shape, starts, goals, active, *,
         raise PlanningInputError(
             f"plan_segments: grid_bits must be uint8 of shape ({bits},) or ({num_maps}, "
             f"{bits}) for {h}x{w} maps, got {grid_bits.dtype} {grid_bits.shape}")
-    if int(max_path_len) < 0:
-        raise PlanningInputError(f"max_path_len must be >= 0, got {max_path_len}")
+    for name, value in (("max_path_len", max_path_len), ("max_walk_len", max_walk_len)):
+        if int(value) < 0:
+            raise PlanningInputError(f"{name} must be >= 0, got {value}")
     rows = np.ascontiguousarray(grid_bits.reshape(-1, bits))
     which, seg = np.nonzero(active)
     cells = [np.asarray(c[which, seg], np.int64) for c in (starts, goals)]
@@ -208,7 +214,8 @@ def plan_segments(grid_bits, shape, starts, goals, active, *,
         np.zeros(active.shape, np.int32),
         np.full((num_maps, num_segments, int(max_path_len), 2), -1, np.int32),
         np.zeros(active.shape, np.int32), np.zeros((num_maps, bits), np.uint8),
-        np.zeros((num_maps, bits), np.uint8))
+        np.zeros((num_maps, bits), np.uint8),
+        np.full((num_maps, int(max_walk_len), 2), -1, np.int32))
     if len(which):
         _plan_segments(_read_only(rows), h, w, *map(_read_only, (which, seg, *cells)),
                        _options((h, w), math.sqrt(2), False, 1.0, False), _NO_MAPS[0],

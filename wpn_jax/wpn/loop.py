@@ -30,7 +30,7 @@ from wpn_jax.checks import check_bool, check_int
 from wpn_jax.errors import PlanningInputError
 from wpn_jax.metrics import move_counts
 from wpn_jax.wpn.bagging import _member_traces, bag_winner
-from wpn_jax.wpn.trail import _extend_trail, _Trail, _walk_of_segments
+from wpn_jax.wpn.trail import _extend_trail, _Trail
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,7 +142,7 @@ class _LoopState:
     rolled: jax.Array  # (B, H, W) bool: cells on any member's rollout
     expansions: jax.Array  # (B,) int32 expansions summed over the A* calls
     broken: jax.Array  # (B,) bool: a segment's A* failed or outgrew segment_cells, or
-    # an iteration's segments together outgrew its trace (trail._walk_of_segments)
+    # an iteration's walk outgrew its trace's bound (:func:`_take_segments`)
     it: jax.Array  # () int32
 
 
@@ -280,28 +280,26 @@ def _chain(s: _LoopState, proposed, goals, num_steps, max_waypoints):
 
 def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _LoopState:
     """The state after the planned segments' A* results ``res`` (astar.SegmentsResult):
-    moves counted, the trail extended by their walk, searched cells added. A segment
-    that A* did not find or found longer than ``segment_limit``, or segments longer
-    together than the trace allows, break the map (a bug: plan_batch raises): it stops,
-    and the segments after a broken one are not taken."""
-    num_segments = segments.planned.shape[1]
-    broken = segments.planned & (~res.success | (res.path_len > segment_limit))
-    first_broken = jnp.where(broken.any(axis=1), jnp.argmax(broken, axis=1), num_segments)
-    taken = segments.planned & (jnp.arange(num_segments)[None] < first_broken[:, None])
-    num_maps, _, seg_cells, _ = res.path.shape
-    straight, diagonal = move_counts(res.path.reshape(-1, seg_cells, 2),
-                                     jnp.where(taken, res.path_len, 0).reshape(-1), jnp)
+    moves counted and the trail extended by their walk (``res.walk``: the found paths
+    joined in order, each one's first cell left out), searched cells added. A segment
+    that A* did not find or found longer than ``segment_limit``, or a walk longer than
+    its buffer (the segments' A* costs add up to at most the trace's, sqrt(2) * max_it,
+    and every move costs at least 1: :func:`segment_cells` - 1 cells hold it), break the
+    map (a bug: plan_batch raises) and stop it."""
+    found = segments.planned & res.success
+    broken = (segments.planned & ~res.success) | (found & (res.path_len > segment_limit))
+    walk_len = jnp.where(found, res.path_len - 1, 0).sum(axis=1)
+    broken = broken.any(axis=1) | (walk_len > res.walk.shape[1])
+    # The walk's moves start at the iteration's first waypoint: its first segment's start.
+    first = segments.starts[jnp.arange(len(walk_len)), jnp.argmax(segments.planned, axis=1)]
+    straight, diagonal = move_counts(jnp.concatenate([first[:, None], res.walk], axis=1),
+                                     jnp.minimum(walk_len, res.walk.shape[1]) + 1, jnp)
     trail = s.trail
-    broken = broken.any(axis=1)
     if trail is not None:
-        walk, walk_len = _walk_of_segments(res.path, res.path_len, taken)
-        broken = broken | (walk_len > walk.shape[1])
-        trail = _extend_trail(trail, walk, walk_len)
+        trail = _extend_trail(trail, res.walk, walk_len)
     return s.replace(
-        active=s.active & ~broken,
-        straight=s.straight + straight.reshape(num_maps, -1).sum(axis=1),
-        diagonal=s.diagonal + diagonal.reshape(num_maps, -1).sum(axis=1),
-        trail=trail, expanded=s.expanded | res.expanded_bits,
+        active=s.active & ~broken, straight=s.straight + straight,
+        diagonal=s.diagonal + diagonal, trail=trail, expanded=s.expanded | res.expanded_bits,
         generated=s.generated | res.generated_bits,
         expansions=s.expansions + jnp.where(segments.planned, res.expansions, 0).sum(axis=1),
         broken=s.broken | broken)
@@ -334,8 +332,8 @@ def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_lim
         segments, s = _chain(s.replace(rolled=rolled), proposed, goals, num_steps,
                              max_waypoints)
         res = astar.plan_segments_callback(grid_bits, (height, width), segments.starts,
-                                           segments.ends, segments.planned,
-                                           max_path_len=seg_cells)
+                                           segments.ends, segments.planned, max_path_len=0,
+                                           max_walk_len=seg_cells - 1)
         s = _take_segments(s, segments, res, segment_limit)
         return s.replace(it=s.it + 1)
 

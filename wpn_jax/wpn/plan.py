@@ -143,7 +143,9 @@ def _final_search(grid_bits, shape, cur, goals, *, with_path: bool) -> _FinalSea
     cells = min(FINAL_PATH_CELLS, h * w) if with_path else 0
     res = astar.plan_segments(grid_bits, shape, cur[:, None], goals[:, None], one,
                               max_path_len=cells)
-    final = _FinalSearch(*(x[:, 0] for x in res[:5]), *res[5:])
+    final = _FinalSearch(res.success[:, 0], res.length[:, 0], res.expansions[:, 0],
+                         res.path[:, 0], res.path_len[:, 0], res.expanded_bits,
+                         res.generated_bits)
     longer = np.flatnonzero(final.path_len > cells) if with_path else ()
     if len(longer):
         again = astar.plan_segments(grid_bits if grid_bits.ndim == 1 else grid_bits[longer],

@@ -53,33 +53,14 @@ def _first_return(places, valid, no_return):
     return np.take_along_axis(key, pos[:, None], axis=1)[:, 0], pos
 
 
-def _walk_of_segments(path, path_len, taken):
-    """The cells the taken segments (B, K, L, 2) of an iteration add to the joined path,
-    in order, each segment's first cell left out (it is the one before's last, or the
-    trail's end): (B, L - 1, 2), then each map's count (B,). L - 1 cells hold them all:
-    the segments' A* costs add up to at most the trace's, sqrt(2) * max_it, and every
-    move costs at least 1 (:func:`wpn_jax.wpn.loop.segment_cells`). A count over L - 1
-    is a bug, checked by the loop."""
-    num_maps, num_segments, seg_cells = path.shape[:3]
-    added = jnp.where(taken, path_len - 1, 0)
-    ends = jnp.cumsum(added, axis=1)  # (B, K): the walk's length after each segment
-    steps = jnp.arange(seg_cells - 1, dtype=jnp.int32)
-    # The segment a walk position is in: the first whose end is past it.
-    segment = jnp.minimum((ends[:, None, :] <= steps[None, :, None]).sum(axis=2),
-                          num_segments - 1)
-    along = steps[None] - jnp.take_along_axis(ends - added, segment, axis=1) + 1
-    cells = path[jnp.arange(num_maps)[:, None], segment, jnp.clip(along, 0, seg_cells - 1)]
-    return jnp.maximum(cells, 0), ends[:, -1]
-
-
 def _extend_trail(trail: _Trail, walk, walk_len) -> _Trail:
     """The trail after each map's ``walk`` (B, T, 2) of ``walk_len`` cells (B,), which
     goes on from the trail's end, is joined to it cell by cell: a cell already on the
     trail cuts it back to that cell's place (its loop erased), any other is appended.
 
-    Why cell by cell: the walk's cells, not the (B, K, L) segment buffers, are what the
-    device writes, and an iteration's walk is a few dozen cells where its segment
-    buffers hold K times L. Cutting at each revisited cell in order is the same as
+    Why cell by cell: an iteration's walk (``astar.plan_segments``' ``walk``: its
+    segments' paths joined on the host) is a few dozen cells, where its K segment
+    buffers would hold K times L. Cutting at each revisited cell in order is the same as
     joining the walk's loop-free segments one by one, each cut at its smallest place.
     """
     num_maps, height, width = trail.place.shape
