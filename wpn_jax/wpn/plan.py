@@ -136,8 +136,9 @@ class _FinalSearch(NamedTuple):
 def _final_search(grid_bits, shape, cur, goals, *, with_path: bool) -> _FinalSearch:
     """A* from each last waypoint ``cur`` to its goal (``astar.plan_segments``, one
     segment a map: maps and searched cells stay bits). The path buffer holds
-    :data:`FINAL_PATH_CELLS` per query (an H x W buffer per query would be most of the
-    work); the few longer paths are searched again with room for all H * W cells."""
+    :data:`FINAL_PATH_CELLS` per query (an H x W buffer per query is nearly all
+    padding, to fill and to copy); the few longer paths are searched again with room for
+    all H * W cells."""
     h, w = shape
     one = np.ones((len(cur), 1), bool)
     cells = min(FINAL_PATH_CELLS, h * w) if with_path else 0
