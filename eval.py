@@ -11,15 +11,14 @@
 Runs the dev split (eval.split) unless told otherwise: the test split is for the report
 (--report runs it by default), once per result. Writes results.json (a list of rows,
 DESIGN.md; every rate with its 95% bootstrap interval), results.csv, results.md (the
-paper's tables, then every row) and figures/ (per set: its longest query, WPN's waypoints
-and searched cells beside the searches'; the search % against path excess % scatter;
-not with --no-figures) to --out; --report FILE also writes a report (RESULTS.md:
-command, commit, machine, wall time, ours beside the paper's numbers, the classic front,
-paired differences, more test seeds, latency) and the rows behind it to
-results/<FILE stem>.json beside FILE. Learned
-planners use the config's shipped weights, weights/<config>, or --weights DIR (a training
-workdir or exported weights); one whose weights are missing is left out and shown "not
-trained".
+paper's tables, then every row) and figures/ (per set: its longest query, WPN's
+waypoints and searched cells beside the searches'; the search % against path excess %
+scatter; not with --no-figures) to --out; --report FILE also writes a report
+(RESULTS.md: command, commit, machine, wall time, ours beside the paper's numbers, the
+classic front, paired differences, more test seeds, latency) and the rows behind it to
+results/<FILE stem>.json beside FILE. Learned planners use the config's shipped weights,
+weights/<config>, or --weights DIR (a training workdir or exported weights); one whose
+weights are missing is left out and shown "not trained".
 
 Every query set is cut into shards (wpn_jax.distributed), computed in this process, on a
 LocalCluster (--workers N) or on a running Dask scheduler (--scheduler ADDR); the rows

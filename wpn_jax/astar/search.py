@@ -68,13 +68,18 @@ class SegmentsResult(NamedTuple):
     # order, joined (each one's first cell left out), padded with -1
 
 
+def _inside(cells, h: int, w: int) -> np.ndarray:
+    """Which (row, col) cells (N, 2) lie on an h x w map."""
+    return (cells >= 0).all(1) & (cells[:, 0] < h) & (cells[:, 1] < w)
+
+
 def _check_batch_cells(grids3, starts, goals, active) -> None:
     """Vectorised bounds and obstacle checks; the first bad active query raises."""
     h, w = grids3.shape[1:]
     which = np.arange(len(starts)) if grids3.shape[0] > 1 else np.zeros(len(starts), np.int64)
     bad = np.zeros(len(starts), np.bool_)
     for cells in (starts, goals):
-        inside = (cells >= 0).all(1) & (cells[:, 0] < h) & (cells[:, 1] < w)
+        inside = _inside(cells, h, w)
         r, c = np.where(inside, cells[:, 0], 0), np.where(inside, cells[:, 1], 0)
         bad |= ~inside | grids3[which, r, c]
     for i in np.flatnonzero(bad & active)[:1]:
@@ -200,7 +205,7 @@ def plan_segments(grid_bits, shape, starts, goals, active, *, max_path_len: int,
     which, seg = np.nonzero(active)
     cells = [np.asarray(c[which, seg], np.int64) for c in (starts, goals)]
     for name, c in zip(("start", "goal"), cells, strict=True):
-        inside = (c >= 0).all(axis=1) & (c[:, 0] < h) & (c[:, 1] < w)
+        inside = _inside(c, h, w)
         flat = np.where(inside, c[:, 0] * w + c[:, 1], 0)
         row = rows[which if len(rows) > 1 else 0, flat >> 3]
         free = inside & ((row >> (7 - (flat & 7))) & 1 == 0)

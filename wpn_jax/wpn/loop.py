@@ -305,17 +305,18 @@ def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _L
         broken=s.broken | broken)
 
 
-def _loop_body(groups, latents, grids, starts, goals, known, max_it, segment_limit, *,
-               max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only,
+def _loop_body(groups, latents, grids, grid_bits, starts, goals, known, max_it, segment_limit,
+               *, max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only,
                min_confidence):
-    """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place)."""
+    """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place).
+    ``grid_bits``: ``grids`` as ``astar.pack_cells`` packs them, the host's copy of the
+    maps (packed once by the caller, whose final A* reads them too)."""
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
     shared = grids.ndim == 2
     maps = jnp.broadcast_to(grids, (num_maps, height, width)) if shared else grids
     batch = jnp.arange(num_maps)
     steps, num_steps = _trace_steps(max_it, max_it_bound, waypoint_every)
-    grid_bits = astar.pack_cells(grids)  # the host's copy of the maps, 8 cells a byte
     # The segments' path buffers hold max_it_bound's segments; max_it's are checked.
     seg_cells = segment_cells(max_it_bound)
 

@@ -73,9 +73,10 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
     _precompile(kernel, grids, starts, goals, known, traced, static)
     began = time.perf_counter()  # compiling is per shape, not per query: not timed
     latents = _latents(kernel, grids, known, n)
+    grid_bits = astar.pack_cells(grids, np)  # the host's A* reads the maps as bits
     with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
-        state = _loop(kernel.groups, latents, grids, starts, goals, known, **traced,
-                      **static)
+        state = _loop(kernel.groups, latents, grids, grid_bits, starts, goals, known,
+                      **traced, **static)
         state = jax.tree.map(np.asarray, state)
     if state.broken.any():
         raise InvariantError(
@@ -84,7 +85,7 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
             f"{np.flatnonzero(state.broken)[:10].tolist()} (the trace is free, so this is a "
             "bug: please report it with the maps)")
     # Erasing loops needs the final path's cells, whether or not paths are returned.
-    final = _final_search(astar.pack_cells(grids, np), (h, w), state.cur, goals,
+    final = _final_search(grid_bits, (h, w), state.cur, goals,
                           with_path=return_paths or erase_loops)
     expanded_bits = state.expanded | final.expanded_bits
     generated_bits = state.generated | final.generated_bits
@@ -117,7 +118,9 @@ def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
     """Compile the encoders and the waypoint loop (``traced`` and ``static``: its
     arguments, LoopOptions) for these shapes without running them."""
     latents = _abstract_latents(kernel, grids, known, len(starts))
-    _loop.lower(kernel.groups, latents, grids, starts, goals, known, **traced,
+    cells = grids.shape[-2] * grids.shape[-1]
+    grid_bits = jax.ShapeDtypeStruct((*grids.shape[:-2], -(-cells // 8)), np.uint8)
+    _loop.lower(kernel.groups, latents, grids, grid_bits, starts, goals, known, **traced,
                 **static).compile()
 
 
