@@ -16,7 +16,7 @@ uniform + house, 1,500, unreachable pairs kept, as the paper counts). Rows:
 (the bag of the ``eval.bag_models`` kernels of W1, W2, ..., the config's loop), as
 ``eval.py`` runs them. ``--ray-march`` adds each learned planner again as ``<name> (ray
 march)``: rollouts as they were before the ray tables (every step marches every ray,
-``features.compute`` vmapped), in the same run, and checks that its results (success,
+``features.marched_hits`` vmapped), in the same run, and checks that its results (success,
 lengths, final cells, expansions) equal the tables'.
 
 Success is also given per map kind, and as a fraction of A*'s. Times leave out
@@ -71,40 +71,55 @@ class _Blocked:
     """The "ray tables" of :class:`_RayMarch`: the blocked maps (B or 1, H, W)."""
 
     blocked: jax.Array
+    ray_cap: float = struct.field(pytree_node=False, default=features.RAY_CAP)
 
-    def take(self, index):
-        return self if self.blocked.shape[0] == 1 else _Blocked(self.blocked[index])
+    @property
+    def num_maps(self) -> int:
+        return self.blocked.shape[0]
 
 
 class _RayMarch:
     """Stands in for :mod:`wpn_jax.features` in the rollout and the waypoint loop: the
-    tables are the blocked maps and each step marches every ray (``features.compute``
+    tables are the blocked maps and each step marches every ray (``features.marched_hits``
     vmapped), as before the tables."""
 
     RAY_CAP, DIST_CAP = features.RAY_CAP, features.DIST_CAP
+    RayTables = _Blocked
+    from_first_hits = staticmethod(features.from_first_hits)
 
     @staticmethod
     def ray_tables(grids, known=None, *, ray_cap=features.RAY_CAP):
-        return _Blocked(grids if known is None else grids | ~known)
+        return _Blocked(grids if known is None else grids | ~known, ray_cap)
+
+    host_table_buffer = staticmethod(features.host_table_buffer)
 
     @staticmethod
-    def from_ray_tables(tables, agents, goals, *, ray_cap=features.RAY_CAP,
-                        dist_cap=features.DIST_CAP):
-        blocked = jnp.broadcast_to(tables.blocked, (len(agents), *tables.blocked.shape[1:]))
-        return jax.vmap(lambda g, a, b: features.compute(g, a, b, ray_cap=ray_cap,
-                                                         dist_cap=dist_cap))(blocked, agents, goals)
+    def host_ray_tables(grids, known=None, *, ray_cap=features.RAY_CAP, out=None):
+        grids = np.asarray(grids)
+        return _Blocked(grids if known is None else grids | ~np.asarray(known), ray_cap)
+
+    @staticmethod
+    def first_hits(tables, maps, rows, cols):
+        agents = jnp.stack(jnp.broadcast_arrays(rows, cols), axis=-1)
+        blocked = jnp.broadcast_to(tables.blocked[maps], (len(agents),
+                                                          *tables.blocked.shape[1:]))
+        return jax.vmap(lambda g, a: features.marched_hits(g, a, ray_cap=tables.ray_cap))(
+            blocked, agents)
 
 
 @contextlib.contextmanager
 def ray_march():
     """Rollouts and waypoint loops with :class:`_RayMarch` inside (compiled afresh, and
     again after)."""
-    rollout.features = wpn.loop.features = wpn.bagging.features = _RayMarch
+    patched = (rollout, wpn.loop, wpn.plan, wpn.bagging)
+    for module in patched:
+        module.features = _RayMarch
     jax.clear_caches()
     try:
         yield
     finally:
-        rollout.features = wpn.loop.features = wpn.bagging.features = features
+        for module in patched:
+            module.features = features
         jax.clear_caches()
 
 

@@ -68,6 +68,9 @@ def plain_and_fast(grids, agents, goals, known=None, ray_cap=50.0):
     return plain, every, features.from_ray_tables(tables, agents, goals, ray_cap=ray_cap)
 
 
+jitted_tables = jax.jit(features.ray_tables, static_argnames="ray_cap")
+
+
 def ray_hit(grid, agent, direction, known=None):
     """The definition's k: the first ray step onto an obstacle, unknown cell or off the map."""
     (h, w), (dr, dc), k = grid.shape, direction, 1
@@ -146,27 +149,32 @@ def test_ray_tables_equal_the_numpy_loop_at_every_cell(shape, ray_cap):
     want = [[[[min(ray_hit(g, (r, c), d, k), cap) for d in DIRECTIONS] for c in range(shape[1])]
              for r in range(shape[0])] for g, k in zip(grids, known, strict=True)]
     np.testing.assert_array_equal(every, want)
+    # The host's numba build of the tables: the same arrays, so the same first hits.
+    host, tables = features.host_ray_tables(grids, known, ray_cap=ray_cap), jitted_tables(
+        grids, known, ray_cap=ray_cap)
+    assert host.hits.dtype == tables.hits.dtype
+    np.testing.assert_array_equal(host.hits, tables.hits)
     # The features bit for bit as compute gives them, and rays as the NumPy loop's.
     np.testing.assert_array_equal(fast, plain)
     _assert_matches(fast, [numpy_features(g, a, b, k, ray_cap=ray_cap)
                            for g, a, b, k in zip(grids, agents, goals, known, strict=True)])
 
 
-def test_tables_of_one_map_serve_every_agent_and_sub_batches_keep_their_maps():
+def test_tables_of_one_map_serve_every_agent_and_agents_read_the_tables_they_name():
     rng = np.random.default_rng(4)
     grids = rng.random((3, 10, 12)) < 0.25
     agents = np.stack([_cells(g, rng, 1)[0] for g in grids])
     goals = agents[::-1].copy()
-    order = np.array([2, 0])
+    order = np.array([2, 0])  # agents of maps 2 and 0, reading the tables of all three
 
     @jax.jit
     def check(grids):
         tables, shared = features.ray_tables(grids), features.ray_tables(grids[:1])
-        assert shared.take(order) is shared
         with pytest.raises(ValueError, match="ray tables of 3 maps for 2 agents"):
             features.from_ray_tables(tables, agents[:2], goals[:2])
         plain = jax.vmap(features.compute)
-        return (features.from_ray_tables(tables.take(order), agents[order], goals[order]),
+        picked = features.first_hits(tables, order, agents[order, 0], agents[order, 1])
+        return (features.from_first_hits(picked, agents[order], goals[order]),
                 plain(grids[order], agents[order], goals[order]),
                 features.from_ray_tables(shared, agents, goals),
                 plain(jnp.repeat(grids[:1], 3, 0), agents, goals))
@@ -174,6 +182,14 @@ def test_tables_of_one_map_serve_every_agent_and_sub_batches_keep_their_maps():
     picked, picked_plain, one_map, one_map_plain = check(grids)
     np.testing.assert_array_equal(picked, picked_plain)
     np.testing.assert_array_equal(one_map, one_map_plain)
+
+
+def test_host_tables_refuse_a_buffer_of_another_shape_or_type():
+    grids = np.zeros((2, 5, 6), bool)
+    features.host_ray_tables(grids, out=features.host_table_buffer((2, 5, 6)))
+    for bad in (np.empty((2, 6, 5, 8), np.uint8), np.empty((2, 5, 6, 8), np.int32)):
+        with pytest.raises(ValueError, match=r"out must be uint8 of shape \(2, 5, 6, 8\)"):
+            features.host_ray_tables(grids, out=bad)
 
 
 def test_hand_made_corridor():

@@ -15,8 +15,9 @@ import pytest
 from flax import nnx
 from hypothesis import HealthCheck, given, settings
 
+import wpn_jax.wpn.loop as wpn_loop
 import wpn_jax.wpn.plan as wpn_plan
-from wpn_jax import config, planners, rollout, train_state, wpn
+from wpn_jax import astar, config, features, planners, rollout, train_state, wpn
 from wpn_jax.errors import PlanningInputError
 
 SQRT2 = math.sqrt(2.0)
@@ -416,6 +417,19 @@ def test_batch_equals_one_map_at_a_time(kernels, loop):
         np.testing.assert_array_equal(one.expanded_mask[0], batch.expanded_mask[i])
         assert one.expanded[0] == batch.expanded_mask[i].sum() == batch.expanded[i]
         assert one.generated[0] == batch.generated[i]
+
+
+def test_the_loops_ray_tables_reuse_one_buffer_written_afresh():
+    rng = np.random.default_rng(5)
+    first, second = (rng.random((3, 12, 10)) < 0.3 for _ in range(2))
+    with astar.CALLBACK_PROGRAM_LOCK:
+        a = wpn_loop.host_loop_rays(first, None).hits
+        b = wpn_loop.host_loop_rays(second, None).hits
+        c = wpn_loop.host_loop_rays(second[:2], None).hits  # another shape: another buffer
+    assert np.shares_memory(a, b) and not np.shares_memory(b, c)
+    assert a.ctypes.data % 64 == 0  # on jit's boundary: taken without a copy
+    np.testing.assert_array_equal(b, features.ray_tables(second).hits)
+    np.testing.assert_array_equal(c, features.ray_tables(second[:2]).hits)
 
 
 # Three threads each running waypoint loops on 250 64x64 maps, 60 times. Without

@@ -5,7 +5,7 @@ runs a policy on a batch of B maps at once. Per step:
 
 1. the 12 view features of each map's agent cell and goal (the values of
    :func:`wpn_jax.features.compute`; the maps' :func:`~wpn_jax.features.ray_tables` are
-   built once per call, so a step's rays are 8 gathers);
+   built once per call, so a step's rays are one gather);
 2. ``carry, logits = step_fn(params, carry, features)`` on the whole batch: ``features``
    (B, 12) float32 in, ``logits`` (B, 8) in the action table's order out;
 3. the greedy action ``argmax(logits)``; the move is checked per map (vmapped): a move
@@ -133,11 +133,14 @@ def _freeze(active, new, old):
 def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=None, *,
                  max_steps: int, stuck_visits: int = 5, ray_cap: float = features.RAY_CAP,
                  dist_cap: float = features.DIST_CAP, block_unknown_moves: bool = False,
-                 legal_moves_only: bool = False, rays=None, num_steps=None,
+                 legal_moves_only: bool = False, rays=None, ray_maps=None, num_steps=None,
                  min_confidence: float | None = None) -> RolloutResult:
     """The pure, unchecked body of :func:`rollout` (jit it yourself, or call ``rollout``).
     ``rays``: :func:`wpn_jax.features.ray_tables` of these ``grids`` and ``known`` with
     this ``ray_cap`` (when several rollouts share them), built here when not given.
+    ``ray_maps``: (B,) int, the table of ``rays`` each map reads (None: map i the i-th,
+    or every map the one table): rollouts of some of the maps read the tables of all of
+    them in place instead of copying theirs out.
 
     ``num_steps``: a traced int in [1, max_steps] (None: max_steps), the steps to run, so
     that one compiled program serves every rollout length up to ``max_steps`` (the
@@ -165,7 +168,8 @@ def rollout_body(step_fn: StepFn, params, carry, grids, starts, goals, known=Non
     # own first hits, not 8 moves tried. Not otherwise: a step function that reads no
     # features (VIN's) lets XLA drop the rays, and one move checked costs 3 gathers.
     moves_from_rays = legal_moves_only and (known is None or block_unknown_moves)
-    ray_maps = jnp.arange(num_maps) if rays.num_maps == num_maps else 0
+    if ray_maps is None:
+        ray_maps = jnp.arange(num_maps) if rays.num_maps == num_maps else 0
     deltas = jnp.asarray(DELTAS)
     width = grids.shape[2]
 

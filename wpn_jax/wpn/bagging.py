@@ -41,9 +41,11 @@ def bag_winner(traces, goals) -> jax.Array:
 
 
 def _member_traces(groups, latents, grids, starts, goals, known, max_steps,
-                   legal_moves_only=False, rays=None, num_steps=None, min_confidence=None):
+                   legal_moves_only=False, rays=None, ray_maps=None, num_steps=None,
+                   min_confidence=None):
     """Every member's rollout trace from ``starts``: (M, B, max_steps + 1, 2). ``rays``:
-    the maps' ``features.ray_tables`` (built here when not given); ``num_steps``: a
+    the maps' ``features.ray_tables`` (built here when not given), ``ray_maps`` which of
+    them each map reads (``rollout.rollout_body``); ``num_steps``: a
     traced step count up to ``max_steps``; ``min_confidence``: where a member stops
     unsure (``rollout.rollout_body``)."""
     num_maps = starts.shape[0]
@@ -58,7 +60,7 @@ def _member_traces(groups, latents, grids, starts, goals, known, max_steps,
                                         known, max_steps=max_steps,
                                         block_unknown_moves=known is not None,
                                         legal_moves_only=legal_moves_only, rays=rays,
-                                        num_steps=num_steps,
+                                        ray_maps=ray_maps, num_steps=num_steps,
                                         min_confidence=min_confidence).trace
         size = len(group.indices)
         if group.with_latent:

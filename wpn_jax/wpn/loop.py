@@ -209,10 +209,12 @@ def _propose(groups, latents, maps, cur, goals, known, active, rolled, steps, ma
             pick = (lambda x: x[idx]) if size < num_maps else (lambda x: x)
             lats = tuple(None if x is None else x[:, idx] if size < num_maps else x
                          for x in latents)
+            # The level's maps read their tables in place: copying them out cost more.
+            ray_maps = idx if size < num_maps and rays.num_maps > 1 else None
             traces = _member_traces(groups, lats, pick(maps), pick(cur), pick(goals),
                                     None if known is None else pick(known), max_it_bound,
-                                    legal_moves_only, rays.take(idx) if size < num_maps else rays,
-                                    num_steps=max_it, min_confidence=min_confidence)
+                                    legal_moves_only, rays, ray_maps, num_steps=max_it,
+                                    min_confidence=min_confidence)
             win = bag_winner(traces, pick(goals))
             nxt = traces[win[:, None], jnp.arange(size)[:, None], steps[None]]
             rows = jnp.where(valid, idx, num_maps)  # num_maps: out of bounds, dropped
@@ -305,12 +307,14 @@ def _take_segments(s: _LoopState, segments: _Segments, res, segment_limit) -> _L
         broken=s.broken | broken)
 
 
-def _loop_body(groups, latents, grids, grid_bits, starts, goals, known, max_it, segment_limit,
-               *, max_it_bound, max_waypoints, erase_loops, waypoint_every, legal_moves_only,
-               min_confidence):
+def _loop_body(groups, latents, grids, grid_bits, rays, starts, goals, known, max_it,
+               segment_limit, *, max_it_bound, max_waypoints, erase_loops, waypoint_every,
+               legal_moves_only, min_confidence):
     """The loop (:class:`LoopOptions`: ``static`` by keyword, ``traced`` in place).
     ``grid_bits``: ``grids`` as ``astar.pack_cells`` packs them, the host's copy of the
-    maps (packed once by the caller, whose final A* reads them too)."""
+    maps (packed once by the caller, whose final A* reads them too). ``rays``: the
+    ray tables of :func:`ray_table_maps`, built once by the caller: the maps
+    and ``known`` stay, and the rollouts gather from them."""
     num_maps = starts.shape[0]
     height, width = grids.shape[-2:]
     shared = grids.ndim == 2
@@ -322,9 +326,6 @@ def _loop_body(groups, latents, grids, grid_bits, starts, goals, known, max_it, 
 
     def cond(s: _LoopState):
         return jnp.any(s.active) & (s.it < max_waypoints)
-
-    # The ray tables once per loop (the maps and known stay): the rollouts then gather.
-    rays = features.ray_tables(grids[None] if shared and known is None else maps, known)
 
     def body(s: _LoopState):
         proposed, rolled = _propose(groups, latents, maps, s.cur, goals, known, s.active,
@@ -354,6 +355,30 @@ def _loop_body(groups, latents, grids, grid_bits, starts, goals, known, max_it, 
                       expansions=zeros, broken=jnp.zeros(num_maps, bool),
                       it=jnp.zeros((), jnp.int32))
     return jax.lax.while_loop(cond, body, init)
+
+
+def ray_table_maps(grids, known):
+    """(maps, known) whose ray tables the loop's rollouts read (NumPy): the one map when
+    every query shares one full map, else one map a query."""
+    if grids.ndim == 2 and known is None:
+        return grids[None], None
+    return np.broadcast_to(grids, grids.shape if known is None else known.shape), known
+
+
+# The last loop's ray tables' memory, written again by the next loop of the same shape: a
+# fresh array a batch (49 MB for 1,500 64 x 64 maps) cost tens of ms of page faults. Only
+# used while holding astar.CALLBACK_PROGRAM_LOCK, which one loop holds at a time.
+_TABLE_BUFFER: list[np.ndarray] = []
+
+
+def host_loop_rays(grids, known) -> features.RayTables:
+    """The tables of :func:`ray_table_maps` (``features.host_ray_tables``) in the buffer
+    the last loop's had, when the shape is the same. Call it, and run the loop that reads
+    them to its end, holding ``astar.CALLBACK_PROGRAM_LOCK``."""
+    maps, known = ray_table_maps(grids, known)
+    if not (_TABLE_BUFFER and _TABLE_BUFFER[0].shape[:3] == maps.shape):
+        _TABLE_BUFFER[:] = [features.host_table_buffer(maps.shape)]
+    return features.host_ray_tables(maps, known, out=_TABLE_BUFFER[0])
 
 
 _loop = jax.jit(_loop_body, static_argnames=("max_it_bound", "max_waypoints", "erase_loops",

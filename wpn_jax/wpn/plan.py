@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import jax
 import numpy as np
 
-from wpn_jax import astar
+from wpn_jax import astar, features
 from wpn_jax.actions import DIAGONAL_COST
 from wpn_jax.errors import InvariantError, PlanningInputError
 from wpn_jax.outputs import PlannerOutput
 from wpn_jax.wpn.kernels import GlobalKernel, _abstract_latents, _check_inputs, _latents
-from wpn_jax.wpn.loop import LoopOptions, _loop, segment_cells
+from wpn_jax.wpn.loop import LoopOptions, _loop, host_loop_rays, ray_table_maps, segment_cells
 from wpn_jax.wpn.trail import _erased
 
 # Cells of the final A* path a query's buffer holds at first: most paths of a 64 x 64 map
@@ -75,7 +76,10 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
     latents = _latents(kernel, grids, known, n)
     grid_bits = astar.pack_cells(grids, np)  # the host's A* reads the maps as bits
     with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
-        state = _loop(kernel.groups, latents, grids, grid_bits, starts, goals, known,
+        # The rays on the host: XLA's CPU backend runs the tables' row scan several times
+        # slower. Their buffer is reused (host_loop_rays): this lock is held until the end.
+        rays = host_loop_rays(grids, known)
+        state = _loop(kernel.groups, latents, grids, grid_bits, rays, starts, goals, known,
                       **traced, **static)
         state = jax.tree.map(np.asarray, state)
     if state.broken.any():
@@ -115,13 +119,20 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
 
 
 def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
-    """Compile the encoders and the waypoint loop (``traced`` and ``static``: its
-    arguments, LoopOptions) for these shapes without running them."""
+    """Compile the encoders, the host's ray tables (numba, on their first map) and the
+    waypoint loop (``traced`` and ``static``: its arguments, LoopOptions) for these shapes
+    without running them; numba in a thread beside XLA, which compiles without the GIL."""
     latents = _abstract_latents(kernel, grids, known, len(starts))
     cells = grids.shape[-2] * grids.shape[-1]
     grid_bits = jax.ShapeDtypeStruct((*grids.shape[:-2], -(-cells // 8)), np.uint8)
-    _loop.lower(kernel.groups, latents, grids, grid_bits, starts, goals, known, **traced,
-                **static).compile()
+    maps, known_maps = ray_table_maps(grids, known)
+    with ThreadPoolExecutor(1) as pool:
+        tables = pool.submit(features.host_ray_tables, maps[:1],
+                             None if known_maps is None else known_maps[:1])
+        rays = jax.eval_shape(features.ray_tables, maps, known_maps)
+        _loop.lower(kernel.groups, latents, grids, grid_bits, rays, starts, goals, known,
+                    **traced, **static).compile()
+        tables.result()
 
 
 class _FinalSearch(NamedTuple):
