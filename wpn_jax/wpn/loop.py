@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 from typing import NamedTuple
 
 import jax
@@ -370,24 +369,6 @@ def ray_table_maps(grids, known):
 # fresh array a batch (49 MB for 1,500 64 x 64 maps) cost tens of ms of page faults. Only
 # used while holding astar.CALLBACK_PROGRAM_LOCK, which one loop holds at a time.
 _TABLE_BUFFER: list[np.ndarray] = []
-
-
-_COMPILING: list[threading.Thread] = []  # the one thread of compile_host_rays_early
-_COMPILING_LOCK = threading.Lock()
-
-
-def compile_host_rays_early() -> threading.Thread:
-    """Start compiling :func:`host_loop_rays`' numba kernel in a thread, once per process
-    (for uint8 tables: maps under 254 cells a side), and return it. A cold compile takes
-    seconds, most of it in LLVM without the GIL: begun when a planner is made, it runs
-    beside the rest of an evaluation's start."""
-    with _COMPILING_LOCK:
-        if not _COMPILING:
-            _COMPILING.append(threading.Thread(
-                target=features.host_ray_tables, args=(np.zeros((1, 1, 1), bool),),
-                name="compile host ray tables"))
-            _COMPILING[0].start()
-        return _COMPILING[0]
 
 
 def host_loop_rays(grids, known) -> features.RayTables:

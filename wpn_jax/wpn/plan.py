@@ -15,14 +15,7 @@ from wpn_jax.actions import DIAGONAL_COST
 from wpn_jax.errors import InvariantError, PlanningInputError
 from wpn_jax.outputs import PlannerOutput
 from wpn_jax.wpn.kernels import GlobalKernel, _abstract_latents, _check_inputs, _latents
-from wpn_jax.wpn.loop import (
-    LoopOptions,
-    _loop,
-    compile_host_rays_early,
-    host_loop_rays,
-    ray_table_maps,
-    segment_cells,
-)
+from wpn_jax.wpn.loop import LoopOptions, _loop, host_loop_rays, ray_table_maps, segment_cells
 from wpn_jax.wpn.trail import _erased
 
 # Cells of the final A* path a query's buffer holds at first: most paths of a 64 x 64 map
@@ -126,9 +119,8 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
 
 def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
     """Compile the encoders, the waypoint loop (``traced`` and ``static``: its arguments,
-    LoopOptions) and the host's ray tables (numba: begun in a thread beside the others,
-    then run on one map of these) for these shapes without running them."""
-    compiling = compile_host_rays_early()
+    LoopOptions) and the host's ray tables (numba, run on one map of these) for these
+    shapes without running them."""
     latents = _abstract_latents(kernel, grids, known, len(starts))
     cells = grids.shape[-2] * grids.shape[-1]
     grid_bits = jax.ShapeDtypeStruct((*grids.shape[:-2], -(-cells // 8)), np.uint8)
@@ -136,7 +128,6 @@ def _precompile(kernel, grids, starts, goals, known, traced, static) -> None:
     rays = jax.eval_shape(features.ray_tables, maps, known_maps)
     _loop.lower(kernel.groups, latents, grids, grid_bits, rays, starts, goals, known,
                 **traced, **static).compile()
-    compiling.join()
     features.host_ray_tables(maps[:1], None if known_maps is None else known_maps[:1])
 
 
@@ -230,7 +221,6 @@ def make_planner(kernel: GlobalKernel, options: LoopOptions | int, **loop):
         options = LoopOptions(max_it=options, **loop)
     elif loop:
         options = dataclasses.replace(options, **loop)
-    compile_host_rays_early()
 
     def planner(grids, starts, goals) -> PlannerOutput:
         res = plan_batch(kernel, grids, starts, goals, options=options, return_paths=False)
