@@ -21,12 +21,14 @@ Planners: the registry's A* and GBFS; WPN-view and WPN as the registry builds th
    Each round is back to back: the call, then each part alone: the rollouts (each
    iteration's batch level, ``wpn.batch_levels`` of its active maps as read from the
    callback's planned segments, ``max_it`` steps of every member group by
-   ``rollout.rollout_body``, the ray tables built once as in the loop), their LSTM steps
+   ``rollout.rollout_body``, reading ray tables built outside), their LSTM steps
    alone, the host boundary (as many do-nothing ``jax.pure_callback`` calls with the same
    operands and results; also with only the cells crossing: no maps in, no searched cells
    out) and the final A* (``astar.plan_segments`` as ``wpn.plan_batch`` calls it). The
    round with the fastest call is shown. Remainder = loop - rollouts - host function -
-   boundary; after the loop: the final A*, the joining and the copies.
+   boundary; before and after the loop: the ray tables (``features.host_ray_tables``, as
+   ``plan_batch`` builds them into a reused buffer), the final A*, the joining and the
+   copies.
 4. The floor: LSTM map-steps per query (each active map's ``max_it`` steps per iteration,
    every member) x multiply-adds per step (the 2-D weights of each member, read from the
    loaded kernels: its LSTM cells and head; the features have no matmul) at this
@@ -276,7 +278,10 @@ def part_programs(kernel, loop, grids, starts, goals, res, calls, levels) -> dic
     seg = wpn.segment_cells(loop.max_it)
     steps = len(wpn.waypoint_steps(loop.max_it, loop.waypoint_every))
     g, s, t = (jnp.asarray(a) for a in (grids, starts, goals))
-    parts = {"rays": functools.partial(ray_tables, g)}
+    # The loop's ray tables, as plan_batch builds them before it: on the host, into a
+    # buffer already in use.
+    buffer = features.host_table_buffer(grids.shape)
+    parts = {"rays": functools.partial(features.host_ray_tables, grids, out=buffer)}
     for size in sorted(set(levels)):
         rays, count = ray_tables(g[:size]), jnp.int32(levels.count(size))
         inputs = step_inputs(rays, s[:size], t[:size])
@@ -346,8 +351,8 @@ def breakdown(runs, kernel, loop) -> dict:
                 total=res.seconds, loop=run["loop"],
                 host=sum(c.seconds for c in calls), search=sum(c.search for c in calls),
                 final=parts["final"], boundary=parts["boundary"], minimal=parts["minimal"],
-                rollouts=parts["rays"] + sum(v for k, v in parts.items()
-                                             if k.startswith("rollouts")),
+                rays=parts["rays"],
+                rollouts=sum(v for k, v in parts.items() if k.startswith("rollouts")),
                 lstm=sum(v for k, v in parts.items() if k.startswith("lstm")),
                 floor=sum(per_map) * sum(run["active"]), calls=len(calls),
                 iterations=res.iterations, active_steps=sum(run["active"]) * loop.max_it,
@@ -446,13 +451,14 @@ def per_iteration(p, key):
 BREAKDOWN_ROWS = (
     ("total (plan_batch's seconds)", share("total")),
     ("the loop (device, callbacks included)", share("loop")),
-    ("- rollouts (ray tables once; each iteration's level, every member)", share("rollouts")),
+    ("- rollouts (each iteration's level, every member)", share("rollouts")),
     ("  - of which the LSTM steps alone", share("lstm")),
     ("- A* segments: the host function", share("host")),
     ("  - of which astar.plan_segments", share("search")),
     ("- host boundary: do-nothing callbacks, same shapes and calls", share("boundary")),
     ("- remainder (loop overhead: chain, masks, trail, gathers, levels)", share("remainder")),
-    ("after the loop (host)", share("after")),
+    ("before and after the loop (host)", share("after")),
+    ("- the ray tables, before it", share("rays")),
     ("- final A*", share("final")),
     ("boundary if only cells crossed (no maps in, no searched cells out)", share("minimal")),
     ("floor: the active maps' LSTM steps at full-batch throughput", share("floor")),

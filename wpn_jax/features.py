@@ -216,7 +216,7 @@ def _fill_ray_tables(free, cap, hits, packed):
     num_maps, height, width = free.shape
     side = max(height, width)
     one = hits.dtype.type(1)
-    chunk = max(1, 4096 // side)  # maps a scan row holds: a few thousand lanes
+    chunk = max(1, min(num_maps, 4096 // side))  # maps a scan row holds: some thousand lanes
     lanes = chunk * side
     rows = np.zeros((side, lanes), np.uint8)  # [r, j * S + c]; padding stays blocked
     vertical = np.empty((side, 6, lanes), hits.dtype)  # [t, direction, j * S + c]
