@@ -20,8 +20,8 @@ transform in O(H W) per map, with a cell's 8 hits side by side, so that a rollou
 them once and a step's rays are one gather (:func:`first_hits`, :func:`from_ray_tables`);
 :func:`host_ray_tables` builds the same tables from NumPy maps in a numba loop, for a
 caller that holds its maps on the host before its jitted program (XLA's CPU backend runs
-the row scan several times slower). On a partial map a table belongs to one ``known``
-mask: build it again when the mask changes.
+the row scan slower: benchmarks/README.md). On a partial map a table belongs to one
+``known`` mask: build it again when the mask changes.
 """
 
 from __future__ import annotations
@@ -216,7 +216,7 @@ def _fill_ray_tables(free, cap, hits, packed):
     num_maps, height, width = free.shape
     side = max(height, width)
     one = hits.dtype.type(1)
-    chunk = max(1, min(num_maps, 4096 // side))  # maps a scan row holds: some thousand lanes
+    chunk = max(1, min(num_maps, 4096 // side))  # maps a scan row holds: ~4,096 lanes
     lanes = chunk * side
     rows = np.zeros((side, lanes), np.uint8)  # [r, j * S + c]; padding stays blocked
     vertical = np.empty((side, 6, lanes), hits.dtype)  # [t, direction, j * S + c]
@@ -246,7 +246,7 @@ def _fill_ray_tables(free, cap, hits, packed):
                 # W and E: k is the distance to the nearest blocked cell (or the edge)
                 # on the left, and on the right.
                 row, left, right = free[first + j, r], -1, width
-                for c in range(width):  # selects, not branches: obstacles are random
+                for c in range(width):
                     west[c] = min(c - left, cap)
                     left = left if row[c] else c
                     e = width - 1 - c

@@ -75,8 +75,8 @@ def plan_batch(kernel: GlobalKernel, grids, starts, goals, known=None, *,
     latents = _latents(kernel, grids, known, n)
     grid_bits = astar.pack_cells(grids, np)  # the host's A* reads the maps as bits
     with astar.CALLBACK_PROGRAM_LOCK:  # compiled above, outside it
-        # The rays on the host: XLA's CPU backend runs the tables' row scan several times
-        # slower. Their buffer is reused (host_loop_rays): this lock is held until the end.
+        # The rays on the host, where numba runs the tables' row scan faster than XLA's
+        # CPU backend. Their buffer is reused (host_loop_rays): this lock is held to the end.
         rays = host_loop_rays(grids, known)
         state = _loop(kernel.groups, latents, grids, grid_bits, rays, starts, goals, known,
                       **traced, **static)
