@@ -68,9 +68,6 @@ def plain_and_fast(grids, agents, goals, known=None, ray_cap=50.0):
     return plain, every, features.from_ray_tables(tables, agents, goals, ray_cap=ray_cap)
 
 
-jitted_tables = jax.jit(features.ray_tables, static_argnames="ray_cap")
-
-
 def ray_hit(grid, agent, direction, known=None):
     """The definition's k: the first ray step onto an obstacle, unknown cell or off the map."""
     (h, w), (dr, dc), k = grid.shape, direction, 1
@@ -149,11 +146,10 @@ def test_ray_tables_equal_the_numpy_loop_at_every_cell(shape, ray_cap):
     want = [[[[min(ray_hit(g, (r, c), d, k), cap) for d in DIRECTIONS] for c in range(shape[1])]
              for r in range(shape[0])] for g, k in zip(grids, known, strict=True)]
     np.testing.assert_array_equal(every, want)
-    # The host's numba build of the tables: the same arrays, so the same first hits.
-    host, tables = features.host_ray_tables(grids, known, ray_cap=ray_cap), jitted_tables(
-        grids, known, ray_cap=ray_cap)
-    assert host.hits.dtype == tables.hits.dtype
-    np.testing.assert_array_equal(host.hits, tables.hits)
+    # The host's numba build of the tables: the same first hits at every cell.
+    host = features.host_ray_tables(grids, known, ray_cap=ray_cap).hits
+    assert host.dtype == (np.uint8 if cap < 255 else np.int32)
+    np.testing.assert_array_equal(host, every)
     # The features bit for bit as compute gives them, and rays as the NumPy loop's.
     np.testing.assert_array_equal(fast, plain)
     _assert_matches(fast, [numpy_features(g, a, b, k, ray_cap=ray_cap)
