@@ -84,7 +84,6 @@ class _RayMarch:
     vmapped), as before the tables."""
 
     RAY_CAP, DIST_CAP = features.RAY_CAP, features.DIST_CAP
-    RayTables = _Blocked
     from_first_hits = staticmethod(features.from_first_hits)
 
     @staticmethod

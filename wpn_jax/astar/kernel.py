@@ -215,15 +215,22 @@ def _walk_path(parent, s, t, wp, out):
     while p != s:
         p = parent[p]
         count += 1
-    p, i = t, count - 1
-    while True:
+    _write_back(parent, s, t, wp, out, count - 1, True)
+    return count
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _write_back(parent, s, t, wp, out, i, with_start):
+    """Write the path from t back towards s as (row, col) into out[i], out[i - 1], ...
+    (the rows past its end skipped), s itself only ``with_start``."""
+    p = t
+    while p != s:
         if i < out.shape[0]:
             out[i, 0], out[i, 1] = p // wp - 1, p % wp - 1
-        if p == s:
-            break
         p = parent[p]
         i -= 1
-    return count
+    if with_start and i < out.shape[0]:
+        out[i, 0], out[i, 1] = s // wp - 1, s % wp - 1
 
 
 @njit(cache=True, nogil=True)
@@ -333,23 +340,6 @@ def _or_bits(ws, generated, closed, wp, w, ebits, gbits):
 
 
 @njit(cache=True, nogil=True)
-def _append_walk(parent, s, t, wp, walk, at):
-    """Write the path s..t, s left out, into ``walk`` from ``at`` on (as many cells as
-    fit); return the path's cell count, s included."""
-    count, p = 1, t
-    while p != s:
-        p = parent[p]
-        count += 1
-    p, i = t, at + count - 2
-    while p != s:
-        if i < walk.shape[0]:
-            walk[i, 0], walk[i, 1] = p // wp - 1, p % wp - 1
-        p = parent[p]
-        i -= 1
-    return count
-
-
-@njit(cache=True, nogil=True)
 def _plan_segments(grid_bits, h, w, which, seg, starts, goals, opts, hmap, ws, out):
     """Octile A* for segments ``(which[i], seg[i])`` of maps packed as bits (one shared
     row, or one a map; ``which`` ascending, so each map is unpacked once), writing each
@@ -375,8 +365,11 @@ def _plan_segments(grid_bits, h, w, which, seg, starts, goals, opts, hmap, ws, o
         if found:
             success[b, k] = True
             length[b, k] = ws[1][ti]
-            path_len[b, k] = _walk_path(ws[2], si, ti, wp, path[b, k])
-            walked += _append_walk(ws[2], si, ti, wp, walk[b], walked) - 1
+            count = _walk_path(ws[2], si, ti, wp, path[b, k])
+            path_len[b, k] = count
+            # Onto the map's walk, its first cell left out (the one before's last).
+            _write_back(ws[2], si, ti, wp, walk[b], walked + count - 2, False)
+            walked += count - 1
 
 
 @njit(cache=True, nogil=True)
