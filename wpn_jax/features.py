@@ -205,6 +205,10 @@ def _next_scan_row(out, before, ahead_free, shift, cap, one):
 # S, SE, SW up them; and W, E along them.
 _VERTICAL_SLOTS = (0, 1, 7, 4, 3, 5)
 _W_SLOT, _E_SLOT = 6, 2
+# Each direction's column step as it goes down a row (N, NE, NW: 0, +1, -1), read from a
+# tuple at a loop index: literal shifts at three call sites made numba compile
+# _next_scan_row three times.
+_SHIFTS = (0, 1, -1)
 
 
 @njit(cache=True, nogil=True)
@@ -222,21 +226,24 @@ def _fill_ray_tables(free, cap, hits, packed):
     vertical = np.empty((side, 6, lanes), hits.dtype)  # [t, direction, j * S + c]
     west = np.empty(width, hits.dtype)  # one row's W and E hits
     east = np.empty(width, hits.dtype)
+    # Element loops, not slice assignments: numba took seconds longer to compile those.
     for first in range(0, num_maps, chunk):
         count = min(chunk, num_maps - first)
         for j in range(count):
             for r in range(height):
-                rows[r, j * side:j * side + width] = free[first + j, r]
-        vertical[0] = one  # row 0: the ray leaves the map
+                for c in range(width):
+                    rows[r, j * side + c] = free[first + j, r, c]
+        for d in range(6):  # row 0: the ray leaves the map
+            for i in range(lanes):
+                vertical[0, d, i] = one
         for t in range(1, side):
             down, up = rows[t - 1], rows[side - t]
             for g in range(2):
                 ahead = down if g == 0 else up
-                _next_scan_row(vertical[t, 3 * g], vertical[t - 1, 3 * g], ahead, 0, cap, one)
-                _next_scan_row(vertical[t, 3 * g + 1], vertical[t - 1, 3 * g + 1], ahead, 1,
-                               cap, one)
-                _next_scan_row(vertical[t, 3 * g + 2], vertical[t - 1, 3 * g + 2], ahead, -1,
-                               cap, one)
+                for k in range(3):
+                    d = 3 * g + k
+                    _next_scan_row(vertical[t, d], vertical[t - 1, d], ahead, _SHIFTS[k], cap,
+                                   one)
                 for j in range(chunk):  # a diagonal from a map's edge lane leaves the map
                     vertical[t, 3 * g + 1, j * side + side - 1] = one
                     vertical[t, 3 * g + 2, j * side] = one
