@@ -205,9 +205,9 @@ def _next_scan_row(out, before, ahead_free, shift, cap, one):
 # S, SE, SW up them; and W, E along them.
 _VERTICAL_SLOTS = (0, 1, 7, 4, 3, 5)
 _W_SLOT, _E_SLOT = 6, 2
-# Each direction's column step as it goes down a row (N, NE, NW: 0, +1, -1), read from a
-# tuple at a loop index: literal shifts at three call sites made numba compile
-# _next_scan_row three times.
+# The column offset of the cell ahead, in the row scanned before, of N, NE, NW (and of S,
+# SE, SW): read from a tuple at a loop index, since literal shifts at three call sites
+# made numba compile _next_scan_row three times.
 _SHIFTS = (0, 1, -1)
 
 
